@@ -1,0 +1,198 @@
+"""Build the component FMUs (``fmus/``) from ``quadload.components``.
+
+Each FMU is a pythonfmu FMU whose resources hold its entry script (a module
+of ``quadload.components`` with a unique name) and the pure-Python part of
+quadload it needs (``physics``, ``control``, ``components/slave.py``): the FMU
+needs a Python of the same minor version and nothing else installed.
+
+Two fixes over a plain ``pythonfmu build``:
+
+* the Linux binary gets ``libpythonX.Y.so.1.0`` as a needed library
+  (``patchelf --add-needed``), with the building interpreter's library
+  directory as run path, so the FMU loads in hosts without Python in the
+  process (the ``ecos`` command line, C++ libcosim) and not only in Python
+  hosts that already loaded libpython;
+* the GUID derives from a digest of every input of the build, so a rebuild
+  from unchanged sources is skipped (idempotent) and a changed source is
+  detected as stale.
+
+Every FMU is written to a temporary file and renamed into place.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import uuid
+import zipfile
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional
+
+from . import __version__, paths
+from .components import ENTRY_SCRIPTS
+
+#: Sub-packages and modules of quadload embedded in every FMU.
+EMBEDDED = ("__init__.py", "physics", "control", "components/__init__.py", "components/slave.py")
+
+#: ZIP timestamp of every entry, for reproducible archives.
+ZIP_DATE = (2020, 1, 1, 0, 0, 0)
+
+
+class BuildError(RuntimeError):
+    """The FMUs cannot be built (missing tool, failing pythonfmu, …)."""
+
+
+def _embedded_files() -> List[Path]:
+    files: List[Path] = []
+    for item in EMBEDDED:
+        path = paths.PACKAGE_DIR / item
+        if path.is_dir():
+            files.extend(sorted(p for p in path.rglob("*.py") if "__pycache__" not in p.parts))
+        else:
+            files.append(path)
+    return files
+
+
+def _require_pythonfmu():
+    try:
+        import pythonfmu
+        from pythonfmu.builder import FmuBuilder
+    except ImportError as exc:  # pragma: no cover - exercised by hand
+        raise BuildError("pythonfmu is not installed: pip install pythonfmu "
+                         f"(needed to build the FMUs; {exc})") from None
+    return pythonfmu, FmuBuilder
+
+
+def source_digest(model_name: str) -> str:
+    """Digest of everything that goes into the FMU ``model_name``."""
+    pythonfmu, _ = _require_pythonfmu()
+    script = paths.PACKAGE_DIR / "components" / f"{ENTRY_SCRIPTS[model_name]}.py"
+    h = hashlib.sha256()
+    for part in (model_name, __version__, pythonfmu.__version__, sysconfig.get_python_version(),
+                 sys.platform):
+        h.update(part.encode() + b"\0")
+    for path in [script, Path(__file__).resolve(), *_embedded_files()]:
+        h.update(str(path.relative_to(paths.PACKAGE_DIR)).encode() + b"\0")
+        h.update(path.read_bytes() + b"\0")
+    return h.hexdigest()
+
+
+def expected_guid(model_name: str) -> str:
+    from .components.slave import GUID_NAMESPACE
+    return "{%s}" % uuid.uuid5(GUID_NAMESPACE, source_digest(model_name))
+
+
+def fmu_guid(fmu: Path) -> Optional[str]:
+    """GUID of a built FMU, or None if it is missing or unreadable."""
+    from xml.etree.ElementTree import fromstring
+    try:
+        with zipfile.ZipFile(fmu) as zf:
+            return fromstring(zf.read("modelDescription.xml")).get("guid")
+    except (OSError, zipfile.BadZipFile, KeyError, SyntaxError):
+        return None
+
+
+def is_current(fmu: Path, model_name: str) -> bool:
+    return fmu_guid(fmu) == expected_guid(model_name)
+
+
+def python_soname() -> str:
+    """Shared-library name of this interpreter's libpython (``libpython3.11.so.1.0``)."""
+    name = sysconfig.get_config_var("INSTSONAME") or ""
+    if not name.endswith(tuple(f".so{s}" for s in ("", ".1", ".1.0"))) or "python" not in name:
+        raise BuildError(f"this Python ({sys.executable}) has no shared libpython "
+                         f"(INSTSONAME = {name!r}); the FMUs need one to load in a C++ host")
+    return name
+
+
+def _patchelf() -> str:
+    exe = shutil.which("patchelf") or str(Path(sys.executable).parent / "patchelf")
+    if not Path(exe).exists():
+        raise BuildError("patchelf is not installed: pip install patchelf")
+    return exe
+
+
+def link_libpython(binary: Path) -> None:
+    """Record libpython as a needed library of ``binary`` (ELF, Linux)."""
+    exe = _patchelf()
+    soname = python_soname()
+    needed = subprocess.run([exe, "--print-needed", str(binary)], capture_output=True,
+                            text=True, check=True).stdout.split()
+    if soname not in needed:
+        subprocess.run([exe, "--add-needed", soname, str(binary)], check=True)
+    libdir = sysconfig.get_config_var("LIBDIR")
+    if libdir:
+        subprocess.run([exe, "--set-rpath", libdir, str(binary)], check=True)
+
+
+def _rewrite(fmu: Path, target: Path, workdir: Path) -> None:
+    """Copy ``fmu`` to ``target`` with a patched Linux binary, sorted entries and
+    fixed timestamps."""
+    with zipfile.ZipFile(fmu) as src:
+        entries = {info.filename: src.read(info) for info in src.infolist() if not info.is_dir()}
+    for name in list(entries):
+        if name.startswith("binaries/linux64/") and name.endswith(".so"):
+            binary = workdir / Path(name).name
+            binary.write_bytes(entries[name])
+            link_libpython(binary)
+            entries[name] = binary.read_bytes()
+    with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            dst.writestr(info, entries[name])
+
+
+def build_fmu(model_name: str, dest: Path, force: bool = False) -> Path:
+    """Build the FMU ``model_name`` into ``dest`` (skipped when current)."""
+    _, FmuBuilder = _require_pythonfmu()
+    from .components.slave import DIGEST_ENV
+    dest.mkdir(parents=True, exist_ok=True)
+    target = dest / f"{model_name}.fmu"
+    digest = source_digest(model_name)
+    if not force and target.exists() and is_current(target, model_name):
+        return target
+    module = ENTRY_SCRIPTS[model_name]
+    with tempfile.TemporaryDirectory(prefix=f"quadload-build-{model_name}-") as tmp:
+        tmp = Path(tmp)
+        stage = tmp / "stage"
+        package = stage / "quadload"
+        for path in _embedded_files():
+            rel = path.relative_to(paths.PACKAGE_DIR)
+            (package / rel).parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(path, package / rel)
+        script = stage / f"{module}.py"
+        shutil.copy2(paths.PACKAGE_DIR / "components" / f"{module}.py", script)
+        previous = os.environ.get(DIGEST_ENV)
+        os.environ[DIGEST_ENV] = digest
+        try:
+            built = FmuBuilder.build_FMU(script, dest=tmp / "out", project_files=[package])
+        except Exception as exc:
+            raise BuildError(f"pythonfmu failed to build {model_name} from {script.name}: {exc}") from exc
+        finally:
+            if previous is None:
+                os.environ.pop(DIGEST_ENV, None)
+            else:
+                os.environ[DIGEST_ENV] = previous
+            sys.modules.pop(module, None)
+            while str(stage) in sys.path:  # pythonfmu leaves the script folder on sys.path
+                sys.path.remove(str(stage))
+        partial = dest / f".{model_name}.fmu.part"
+        try:
+            _rewrite(Path(built), partial, tmp)
+            os.replace(partial, target)
+        finally:
+            partial.unlink(missing_ok=True)
+    return target
+
+
+def build_fmus(dest: Optional[Path] = None, models: Optional[Iterable[str]] = None,
+               force: bool = False) -> Dict[str, Path]:
+    """Build the component FMUs (all by default) into ``dest`` (``fmus/``)."""
+    dest = Path(dest) if dest is not None else paths.fmu_dir()
+    return {name: build_fmu(name, dest, force) for name in (models or ENTRY_SCRIPTS)}

@@ -1,0 +1,66 @@
+"""FMU ``AltitudeFL``: altitude by feedback linearisation (MODEL.md §3).
+
+Direct feedthrough: ``fz`` answers to the inputs last set. With ``kiz > 0`` the
+integral of ``z - z_ref`` (held inputs, one value per step) is its only state.
+"""
+from pythonfmu import Fmi2Slave
+
+from quadload.components import slave
+from quadload.components.slave import input_, output, parameter
+from quadload.control import altitude, model
+
+_INPUTS = ("z", "dz", "alpha", "dalpha", "fx", "z_ref", "dz_ref", "ddz_ref")
+
+VARIABLES = (
+    parameter("M", 1.0, "kg", "model quadrotor mass"),
+    parameter("m", 0.4, "kg", "model payload mass"),
+    parameter("l", 1.0, "m", "model cable length"),
+    parameter("g", 9.81, "m/s2", "gravitational acceleration"),
+    parameter("kpz", 4.0, "1/s2", "proportional gain of the altitude loop", tunable=True),
+    parameter("kdz", 4.0, "1/s", "derivative gain of the altitude loop", tunable=True),
+    parameter("kiz", 0.0, "1/s3", "integral gain of the altitude loop (0: off)", tunable=True),
+    input_("z", 0.0, "m", "altitude"),
+    input_("dz", 0.0, "m/s", "vertical velocity"),
+    input_("alpha", 0.0, "rad", "payload swing angle"),
+    input_("dalpha", 0.0, "rad/s", "swing rate"),
+    input_("fx", 0.0, "N", "horizontal thrust component (of the previous step in the paper's scheme)"),
+    input_("z_ref", 0.0, "m", "altitude reference"),
+    input_("dz_ref", 0.0, "m/s", "vertical velocity reference"),
+    input_("ddz_ref", 0.0, "m/s2", "vertical acceleration reference"),
+    output("fz", "N", "vertical thrust component", depends=_INPUTS),
+)
+
+
+class AltitudeFL(Fmi2Slave):
+    author = "quadload"
+    description = "Altitude controller by feedback linearisation (optional integral action)"
+
+    get_real = slave.get_real
+    set_real = slave.set_real
+    to_xml = slave.to_xml
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        slave.declare(self, VARIABLES)
+        self.z_error_integral = 0.0
+
+    def _configure(self):
+        model.check_model_parameters(self.M, self.m, self.l, self.g)
+        altitude.check_parameters(self.kpz, self.kdz, self.kiz)
+
+    def exit_initialization_mode(self):
+        slave.enter_step_mode(self)
+
+    def _evaluate(self):
+        v_z = altitude.commanded_acceleration(self.kpz, self.kdz, self.kiz, self.z, self.dz,
+                                              self.z_ref, self.dz_ref, self.ddz_ref,
+                                              self.z_error_integral)
+        self.fz = altitude.vertical_force(self.M, self.m, self.l, self.g, v_z,
+                                          self.alpha, self.dalpha, self.fx)
+        if self.fz - self.fz != 0.0:
+            raise ArithmeticError(f"fz = {self.fz!r} is not finite")
+
+    def do_step(self, current_time, step_size):
+        self.z_error_integral += (self.z - self.z_ref) * step_size
+        self._stale = True
+        return True

@@ -1,0 +1,49 @@
+"""FMU ``AttitudeFL``: attitude by feedback linearisation and thrust mixing
+(MODEL.md §4). Stateless, direct feedthrough."""
+from pythonfmu import Fmi2Slave
+
+from quadload.components import slave
+from quadload.components.slave import input_, output, parameter
+from quadload.control import attitude
+
+VARIABLES = (
+    parameter("J", 0.01, "kg.m2", "model pitch inertia"),
+    parameter("kptheta", 400.0, "1/s2", "proportional gain of the attitude loop", tunable=True),
+    parameter("kdtheta", 40.0, "1/s", "derivative gain of the attitude loop", tunable=True),
+    input_("fx", 0.0, "N", "commanded horizontal thrust component"),
+    input_("fz", 13.734, "N", "commanded vertical thrust component"),
+    input_("theta", 0.0, "rad", "pitch angle"),
+    input_("dtheta", 0.0, "rad/s", "pitch rate"),
+    output("f", "N", "total thrust", depends=("fx", "fz")),
+    output("tau", "N.m", "pitch moment", depends=("fx", "fz", "theta", "dtheta")),
+    output("theta_ref", "rad", "desired pitch angle atan2(fx, fz)", depends=("fx", "fz")),
+)
+
+
+class AttitudeFL(Fmi2Slave):
+    author = "quadload"
+    description = "Attitude controller by feedback linearisation, with thrust mixing"
+
+    get_real = slave.get_real
+    set_real = slave.set_real
+    to_xml = slave.to_xml
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        slave.declare(self, VARIABLES)
+
+    def _configure(self):
+        attitude.check_parameters(self.J, self.kptheta, self.kdtheta)
+
+    def exit_initialization_mode(self):
+        slave.enter_step_mode(self)
+
+    def _evaluate(self):
+        self.f, self.theta_ref = attitude.thrust_and_pitch(self.fx, self.fz)
+        self.tau = attitude.pitch_moment(self.J, self.kptheta, self.kdtheta, self.theta,
+                                         self.dtheta, self.theta_ref)
+        if self.tau - self.tau != 0.0 or self.f - self.f != 0.0:
+            raise ArithmeticError(f"f = {self.f!r}, tau = {self.tau!r} not finite")
+
+    def do_step(self, current_time, step_size):
+        return True

@@ -1,0 +1,225 @@
+"""What every quadload FMU slave shares: its variable table, fast value
+access, and a model description with units and output dependencies.
+
+pythonfmu finds the slave class by the literal line ``class Name(Fmi2Slave):``
+in the entry script, so the classes cannot inherit from a common base; they
+call ``declare`` in ``__init__`` and bind the functions below as methods
+(``get_real = slave.get_real`` …).
+
+Each slave keeps its variables as plain attributes and follows one protocol:
+
+* ``_configure()`` validates the parameters (raising ``ValueError`` naming the
+  variable) and precomputes what depends on them only. It runs at
+  ``exit_initialization_mode`` and before the first evaluation after a
+  parameter changed.
+* ``_evaluate()`` recomputes the outputs from the current inputs and state. It
+  runs lazily in ``get_real`` after an input changed or a step was taken, so
+  outputs of a direct-feedthrough slave always answer to the inputs last set
+  (FMI 2 co-simulation semantics) at the cost of one evaluation per step.
+"""
+from __future__ import annotations
+
+import os
+import uuid
+from typing import Dict, Iterable, NamedTuple, Optional, Sequence, Tuple
+from xml.etree.ElementTree import Element, SubElement
+
+from pythonfmu import Fmi2Slave
+from pythonfmu.enums import Fmi2Causality, Fmi2Variability
+from pythonfmu.variables import Boolean, Integer, Real
+
+from .. import __version__
+
+#: SI units used by quadload FMUs, as FMI 2 ``BaseUnit`` exponents.
+UNITS: Dict[str, Dict[str, int]] = {
+    "1": {},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "kg": {"kg": 1},
+    "rad": {"rad": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "N.m": {"kg": 1, "m": 2, "s": -2},
+    "kg.m2": {"kg": 1, "m": 2},
+    "m/s": {"m": 1, "s": -1},
+    "m/s2": {"m": 1, "s": -2},
+    "rad/s": {"rad": 1, "s": -1},
+    "rad/s2": {"rad": 1, "s": -2},
+    "1/s": {"s": -1},
+    "1/s2": {"s": -2},
+    "1/s3": {"s": -3},
+}
+
+#: Environment variable through which ``quadload.build`` passes the source
+#: digest; the model description's GUID is derived from it, so an FMU built
+#: from the same sources always has the same GUID.
+DIGEST_ENV = "QUADLOAD_BUILD_DIGEST"
+GUID_NAMESPACE = uuid.UUID("8f1d7a52-4b4e-4c1b-9d0c-51c0ad10ad00")
+
+
+class Variable(NamedTuple):
+    """One FMU variable. ``depends`` (outputs only) names the inputs the output
+    depends on directly at the same communication point (empty: none)."""
+
+    name: str
+    causality: str                      # "parameter" | "input" | "output"
+    unit: str
+    description: str
+    start: object = None
+    variability: Optional[str] = None   # parameters: "fixed" (default) or "tunable"
+    type: str = "Real"                  # "Real" | "Integer" | "Boolean"
+    depends: Tuple[str, ...] = ()
+
+
+def parameter(name, start, unit, description, tunable=False, type="Real") -> Variable:
+    return Variable(name, "parameter", unit, description, start,
+                    "tunable" if tunable else "fixed", type)
+
+
+def input_(name, start, unit, description) -> Variable:
+    return Variable(name, "input", unit, description, start)
+
+
+def output(name, unit, description, depends: Iterable[str] = ()) -> Variable:
+    return Variable(name, "output", unit, description, depends=tuple(depends))
+
+
+_CAUSALITY = {"parameter": Fmi2Causality.parameter, "input": Fmi2Causality.input,
+              "output": Fmi2Causality.output}
+_VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunable,
+                "continuous": Fmi2Variability.continuous, "discrete": Fmi2Variability.discrete}
+_TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
+
+
+def declare(slave: Fmi2Slave, variables: Sequence[Variable]) -> None:
+    """Create the attributes and register the FMI variables of ``slave``."""
+    slave._variables = tuple(variables)
+    reals: Dict[int, str] = {}
+    names = []
+    for var in variables:
+        if var.causality == "output":
+            setattr(slave, var.name, 0.0)
+            variability = "discrete" if var.type != "Real" else "continuous"
+        else:
+            setattr(slave, var.name, var.start)
+            variability = var.variability or "continuous"
+            if var.type != "Real" and variability == "continuous":
+                variability = "discrete"
+        scalar = _TYPES[var.type](var.name, causality=_CAUSALITY[var.causality],
+                                  variability=_VARIABILITY[variability],
+                                  description=var.description)
+        slave.register_variable(scalar)
+        if var.type == "Real":
+            reals[scalar.value_reference] = var.name
+        names.append(var.name)
+    slave._names = tuple(names)
+    slave._real_names = reals
+    slave._parameter_refs = frozenset(
+        vr for vr, v in enumerate(variables) if v.causality == "parameter")
+    # Before initialisation everything but outputs may be set; after it only
+    # inputs and tunable parameters (FMI 2.0, section 4.2.4).
+    slave._settable = {vr: n for vr, n in reals.items()
+                       if variables[vr].causality != "output"}
+    slave._settable_in_step = {vr: n for vr, n in slave._settable.items()
+                               if variables[vr].variability != "fixed"}
+    slave._stale = True
+    slave._configured = False
+
+
+def get_real(self, vrs):
+    """``fmi2GetReal``: outputs are brought up to date first."""
+    if self._stale:
+        if not self._configured:
+            self._configure()
+            self._configured = True
+        self._evaluate()
+        self._stale = False
+    d = self.__dict__
+    names = self._real_names
+    return [d[names[vr]] for vr in vrs]
+
+
+def set_real(self, vrs, values):
+    """``fmi2SetReal`` for inputs and (tunable) parameters."""
+    d = self.__dict__
+    names = self._settable
+    try:
+        for vr, value in zip(vrs, values):
+            d[names[vr]] = value
+    except KeyError as missing:
+        vr = missing.args[0]
+        what = self._names[vr] if 0 <= vr < len(self._names) else f"value reference {vr}"
+        raise ValueError(f"{what} cannot be set now (an output, a fixed parameter after "
+                         f"initialisation, or not a Real)") from None
+    if not self._parameter_refs.isdisjoint(vrs):
+        self._configured = False
+    self._stale = True
+
+
+def set_integer(self, vrs, values):
+    """``fmi2SetInteger`` with the same rules as ``set_real``."""
+    Fmi2Slave.set_integer(self, vrs, values)
+    self._configured = False
+    self._stale = True
+
+
+def enter_step_mode(self) -> None:
+    """Call at the end of ``exit_initialization_mode``: validate and restrict setters."""
+    if not self._configured:
+        self._configure()
+        self._configured = True
+    self._settable = self._settable_in_step
+    self._stale = True
+
+
+def to_xml(self, model_options=None) -> Element:
+    """pythonfmu's model description plus units, output dependencies and
+    initial unknowns, which pythonfmu does not write."""
+    root = Fmi2Slave.to_xml(self, model_options or {})
+    digest = os.environ.get(DIGEST_ENV)
+    if digest:  # built by quadload.build: reproducible description
+        root.set("guid", "{%s}" % uuid.uuid5(GUID_NAMESPACE, digest))
+        root.attrib.pop("generationDateAndTime", None)
+    root.set("version", __version__)
+    variables = self._variables
+    index = {v.name: i + 1 for i, v in enumerate(variables)}
+
+    used_units = sorted({v.unit for v in variables if v.type == "Real"})
+    units = Element("UnitDefinitions")
+    for name in used_units:
+        unit = SubElement(units, "Unit", name=name)
+        SubElement(unit, "BaseUnit", {k: str(e) for k, e in UNITS[name].items()})
+    position = list(root).index(root.find("CoSimulation")) + 1
+    root.insert(position, units)
+
+    for element, var in zip(root.find("ModelVariables"), variables):
+        if var.type == "Real":
+            element.find("Real").set("unit", var.unit)
+
+    structure = root.find("ModelStructure")
+    for child in list(structure):
+        structure.remove(child)
+    outputs = [v for v in variables if v.causality == "output"]
+    if outputs:
+        node = SubElement(structure, "Outputs")
+        for v in outputs:
+            SubElement(node, "Unknown", index=str(index[v.name]),
+                       dependencies=" ".join(str(index[d]) for d in v.depends))
+        node = SubElement(structure, "InitialUnknowns")
+        for v in outputs:
+            SubElement(node, "Unknown", index=str(index[v.name]))
+    return root
+
+
+def parameters_of(self, names: Iterable[str]) -> Tuple:
+    """Current values of the named attributes, for passing to pure functions."""
+    d = self.__dict__
+    return tuple(d[n] for n in names)
+
+
+def check_finite(self, names: Iterable[str], time: float) -> None:
+    """Raise ``ArithmeticError`` naming the first output that is NaN or infinite."""
+    d = self.__dict__
+    for n in names:
+        v = d[n]
+        if v - v != 0.0:
+            raise ArithmeticError(f"{n} = {v!r} is not finite at t = {time!r} s")

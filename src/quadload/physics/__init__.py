@@ -1,0 +1,1 @@
+"""The plant's equations of motion (pure functions, standard library only)."""
