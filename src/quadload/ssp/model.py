@@ -11,7 +11,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Dict, List, Optional, Tuple, Union
+from typing import Callable, Dict, List, Optional, Tuple, Union
 
 #: Namespace of quadload's SSP annotations (``ssc:Annotation type=ANNOTATION_TYPE``).
 ANNOTATION_NAMESPACE = "urn:quadload:ssp:1"
@@ -41,9 +41,11 @@ class Connector:
 
     name: str
     kind: str
-    type: str = "Real"                 # Real | Integer | Boolean | String | Enumeration
+    #: Real | Integer | Boolean | String | Enumeration | Binary; None when the
+    #: SSD does not say (the FMU's type applies)
+    type: Optional[str] = "Real"
     unit: Optional[str] = None
-    location: Optional[Location] = None
+    location: Optional[Location] = field(default=None, compare=False)
 
 
 @dataclass
@@ -55,7 +57,9 @@ class Component:
     connectors: Dict[str, Connector] = field(default_factory=dict)
     #: start values from the SSD's parameter bindings, in binding order
     parameters: Dict[str, Tuple[str, Value]] = field(default_factory=dict)  # name -> (type, value)
-    location: Optional[Location] = None
+    location: Optional[Location] = field(default=None, compare=False)
+    #: where each parameter value was given (the ``ssv:Parameter`` element)
+    parameter_locations: Dict[str, Location] = field(default_factory=dict, compare=False)
 
 
 @dataclass(frozen=True)
@@ -75,7 +79,10 @@ class Connection:
     factor: float = 1.0
     offset: float = 0.0
     delayed: bool = False
-    location: Optional[Location] = None
+    location: Optional[Location] = field(default=None, compare=False)
+    #: how the value is converted: "linear" (an ``ssc:LinearTransformation``),
+    #: "unit" (derived from the SSD's ``ssc:Units``) or None (copied as is)
+    transformation: Optional[str] = None
 
     @property
     def start(self) -> str:
@@ -95,7 +102,19 @@ class ParameterSet:
 
     name: str
     values: Dict[str, Tuple[str, Value]] = field(default_factory=dict)
-    source: Optional[Path] = None
+    source: Optional[Path] = field(default=None, compare=False)
+    #: where each value was given (the ``ssv:Parameter`` element)
+    locations: Dict[str, Location] = field(default_factory=dict, compare=False)
+
+
+@dataclass(frozen=True)
+class Unit:
+    """An ``ssc:Unit``: SI base-unit exponents, ``value_SI = factor * value + offset``."""
+
+    name: str
+    exponents: Tuple[Tuple[str, int], ...] = ()     # sorted (base unit, exponent), non-zero only
+    factor: float = 1.0
+    offset: float = 0.0
 
 
 @dataclass
@@ -121,3 +140,22 @@ class SystemStructure:
     experiment: Experiment = field(default_factory=Experiment)
     #: the unpacked directory (for an archive: a private temporary directory)
     root: Optional[Path] = None
+    #: the SSD's unit definitions (``ssc:Units``), by name
+    units: Dict[str, Unit] = field(default_factory=dict)
+    #: the parameter set applied on top of the SSD's bindings, if any
+    parameter_set: Optional[str] = None
+    #: removes ``root`` when it is a temporary directory (set by the reader)
+    _cleanup: Optional[Callable[[], None]] = field(default=None, repr=False, compare=False)
+
+    def close(self) -> None:
+        """Remove the temporary directory an archive was unpacked into (no-op
+        for a system read from a directory). Also done at garbage collection
+        and at interpreter exit."""
+        if self._cleanup is not None:
+            self._cleanup()
+
+    def __enter__(self) -> "SystemStructure":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
