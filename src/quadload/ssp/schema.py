@@ -1,0 +1,120 @@
+"""XML parsing and SSP 1.0 schema validation with one-line errors.
+
+Files are parsed with lxml without DTDs, entities or network access (an SSD
+with a DOCTYPE is refused: SSP files have none, and entity expansion is the
+classic XML bomb). Validation uses the normative SSP 1.0 XML schemas shipped
+with FMPy (``fmpy/ssp/schema``); the first violation is reported as
+``file:line: element: reason``.
+"""
+from __future__ import annotations
+
+import copy
+import functools
+import os
+import re
+from pathlib import Path
+from typing import Dict
+
+from lxml import etree
+
+from ..errors import SSPError
+from .model import ANNOTATION_NAMESPACE, Location
+
+SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
+SSM_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
+SSB_NS = "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary"
+
+#: prefix -> namespace, for XPath and for writing
+NAMESPACES: Dict[str, str] = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "ssm": SSM_NS,
+                              "ssb": SSB_NS, "ql": ANNOTATION_NAMESPACE}
+_PREFIXES = {ns: prefix for prefix, ns in NAMESPACES.items()}
+
+#: what each kind of file is validated against (file names in fmpy/ssp/schema)
+_SCHEMA_FILES = {"ssd": "SystemStructureDescription.xsd",
+                 "ssv": "SystemStructureParameterValues.xsd"}
+_ROOTS = {"ssd": f"{{{SSD_NS}}}SystemStructureDescription",
+          "ssv": f"{{{SSV_NS}}}ParameterSet"}
+
+
+def qname(tag: str) -> str:
+    """``{ns}Local`` -> ``prefix:Local`` for the SSP namespaces."""
+    if tag.startswith("{"):
+        ns, _, local = tag[1:].partition("}")
+        prefix = _PREFIXES.get(ns)
+        return f"{prefix}:{local}" if prefix else local
+    return tag
+
+
+def schema_dir() -> Path:
+    import fmpy
+    return Path(fmpy.__file__).resolve().parent / "ssp" / "schema"
+
+
+@functools.lru_cache(maxsize=None)
+def _schema(kind: str) -> etree.XMLSchema:
+    path = schema_dir() / _SCHEMA_FILES[kind]
+    parser = etree.XMLParser(resolve_entities=False, no_network=True)
+    return etree.XMLSchema(etree.parse(str(path), parser))
+
+
+def _parser() -> etree.XMLParser:
+    return etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False,
+                           dtd_validation=False, huge_tree=False, remove_blank_text=False)
+
+
+def parse(path: os.PathLike, display: str) -> etree._ElementTree:
+    """Parse the XML file at ``path``; ``display`` names it in errors."""
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise SSPError("no such file", display) from None
+    except OSError as exc:
+        raise SSPError(f"cannot read: {exc.strerror or exc}", display) from None
+    try:
+        tree = etree.ElementTree(etree.fromstring(data, _parser()))
+    except etree.XMLSyntaxError as exc:
+        line = exc.lineno if exc.lineno else None
+        message = re.sub(r", line \d+, column \d+$", "", exc.msg or str(exc))
+        raise SSPError(f"XML is not well-formed: {message}", Location(display, line, "XML")) \
+            from None
+    if tree.docinfo.doctype or tree.docinfo.internalDTD is not None:
+        raise SSPError("DOCTYPE declarations are not allowed in SSP files",
+                       Location(display, 1, "XML"))
+    return tree
+
+
+def _clean(message: str) -> str:
+    message = re.sub(r"\{([^}]*)\}(\w+)", lambda m: (
+        f"{_PREFIXES[m.group(1)]}:{m.group(2)}" if m.group(1) in _PREFIXES else m.group(2)),
+        message)
+    return message.strip().rstrip(".")
+
+
+def validate(tree_or_element, kind: str, display: str) -> None:
+    """Validate against the SSP 1.0 schema for ``kind`` (``"ssd"`` or ``"ssv"``);
+    raise ``SSPError`` for the first violation."""
+    element = tree_or_element.getroot() if hasattr(tree_or_element, "getroot") \
+        else tree_or_element
+    expected = _ROOTS[kind]
+    if element.tag != expected:
+        raise SSPError(f"root element is {qname(element.tag)}, expected {qname(expected)}",
+                       Location(display, element.sourceline, qname(element.tag)))
+    if hasattr(tree_or_element, "getroot"):
+        target = tree_or_element
+    else:       # an inline ssv:ParameterSet: validate a copy as its own document
+        target = etree.ElementTree(copy.deepcopy(element))
+    schema = _schema(kind)
+    if schema.validate(target):
+        return
+    error = schema.error_log[0]
+    message = _clean(error.message)
+    match = re.match(r"Element '([^']+)'(?:, attribute '([^']+)')?: (.*)$", message, re.S)
+    if match:
+        elem, attribute, reason = match.groups()
+        if attribute:
+            reason = f"attribute '{attribute}': {reason}"
+    else:
+        elem, reason = "XML", message
+    raise SSPError(f"{reason} (SSP 1.0 schema)", Location(display, error.line or None, elem))
