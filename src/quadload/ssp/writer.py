@@ -1,0 +1,307 @@
+"""Write system structures: SSD/SSV files and ``.ssp`` archives.
+
+* ``write_system_structure(system, dest)`` writes ``dest/SystemStructure.ssd``
+  with one flat ``ssd:System`` (nested systems were flattened by the reader;
+  components keep their dotted names), each component's start values as a
+  component-level ``ssd:ParameterBinding`` to ``resources/<component>.ssv``,
+  and every selectable parameter set as ``resources/<name>.ssv``.
+  Reading the result gives an equal ``SystemStructure``.
+* ``pack_archive(source_dir, fmu_dir, out)`` packs a scenario source
+  (``ssp/<name>/``: SSD and ``.ssv`` files) with the FMUs its SSD references
+  (taken from ``fmu_dir`` by file name) into an ``.ssp`` that FMPy, libcosim
+  and other SSP tools open. The bytes are deterministic: sorted entries, fixed
+  timestamps and modes, and a digest of the inputs in the zip comment, which is
+  how ``build_archives`` knows an archive is up to date.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import tempfile
+import zipfile
+from pathlib import Path, PurePosixPath
+from typing import Dict, Iterable, List, Optional, Tuple, Union
+
+from lxml import etree
+
+from ..errors import SSPError
+from .model import ANNOTATION_NAMESPACE, ANNOTATION_TYPE, ParameterSet, SystemStructure, Value
+from .schema import SSC_NS, SSD_NS, SSV_NS
+
+PathLike = Union[str, os.PathLike]
+
+SSD_NAME = "SystemStructure.ssd"
+#: timestamp of every archive entry (the FMU builder uses the same)
+ZIP_DATE = (2020, 1, 1, 0, 0, 0)
+#: zip comment prefix carrying the digest of an archive's inputs
+DIGEST_PREFIX = b"quadload-ssp sha256="
+#: files of a scenario source that are not packed
+_SKIP_SUFFIXES = (".ssp", ".pyc", "~", ".swp", ".part")
+
+_SSD_NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ql": ANNOTATION_NAMESPACE}
+_SSV_NSMAP = {"ssv": SSV_NS}
+
+
+def _e(parent, ns: str, tag: str, **attrib) -> etree._Element:
+    el = etree.SubElement(parent, f"{{{ns}}}{tag}")
+    for k, v in attrib.items():
+        if v is not None:
+            el.set(k, v)
+    return el
+
+
+def format_value(value: Value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    return str(value)
+
+
+def _bytes(root) -> bytes:
+    etree.indent(root, space="  ")
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8", pretty_print=True)
+
+
+def parameter_set_xml(name: str, values: Dict[str, Tuple[str, Value]],
+                      description: Optional[str] = None) -> bytes:
+    """An ``.ssv`` file holding ``values`` (``name -> (type, value)``)."""
+    root = etree.Element(f"{{{SSV_NS}}}ParameterSet", nsmap=_SSV_NSMAP)
+    root.set("version", "1.0")
+    root.set("name", name)
+    if description:
+        root.set("description", description)
+    params = _e(root, SSV_NS, "Parameters")
+    for pname, (type_, value) in values.items():
+        p = _e(params, SSV_NS, "Parameter", name=pname)
+        _e(p, SSV_NS, type_, value=format_value(value))
+    return _bytes(root)
+
+
+def _relative_source(system: SystemStructure, source: Path) -> str:
+    if system.root is not None:
+        try:
+            return PurePosixPath(Path(source).resolve().relative_to(
+                Path(system.root).resolve())).as_posix()
+        except ValueError:
+            pass
+    return f"resources/{Path(source).name}"
+
+
+def system_structure_xml(system: SystemStructure,
+                         binding_files: Optional[Dict[str, str]] = None) -> bytes:
+    """The SSD of ``system``; ``binding_files`` maps a component to the
+    ``.ssv`` (relative path) its start values are bound from."""
+    binding_files = binding_files or {}
+    root = etree.Element(f"{{{SSD_NS}}}SystemStructureDescription", nsmap=_SSD_NSMAP)
+    root.set("version", "1.0")
+    root.set("name", system.name)
+    root.set("generationTool", "quadload")
+    sys_el = _e(root, SSD_NS, "System", name=system.name)
+    elements = _e(sys_el, SSD_NS, "Elements")
+    for comp in system.components.values():
+        c = _e(elements, SSD_NS, "Component", name=comp.name,
+               type="application/x-fmu-sharedlibrary",
+               source=_relative_source(system, comp.source))
+        if comp.connectors:
+            block = _e(c, SSD_NS, "Connectors")
+            for conn in comp.connectors.values():
+                ce = _e(block, SSD_NS, "Connector", name=conn.name, kind=conn.kind)
+                if conn.type is not None:
+                    attrs = {"unit": conn.unit} if conn.type == "Real" else {}
+                    _e(ce, SSC_NS, conn.type, **attrs)
+        if comp.name in binding_files:
+            block = _e(c, SSD_NS, "ParameterBindings")
+            _e(block, SSD_NS, "ParameterBinding", source=binding_files[comp.name])
+    if system.connections:
+        block = _e(sys_el, SSD_NS, "Connections")
+        for conn in system.connections:
+            ce = _e(block, SSD_NS, "Connection", startElement=conn.start_component,
+                    startConnector=conn.start_connector, endElement=conn.end_component,
+                    endConnector=conn.end_connector)
+            if conn.transformation == "unit":
+                pass                     # re-derived from ssc:Units when read
+            elif conn.transformation is not None or conn.factor != 1.0 or conn.offset != 0.0:
+                _e(ce, SSC_NS, "LinearTransformation", factor=format_value(float(conn.factor)),
+                   offset=format_value(float(conn.offset)))
+            if conn.delayed:
+                anns = _e(ce, SSD_NS, "Annotations")
+                ann = _e(anns, SSC_NS, "Annotation", type=ANNOTATION_TYPE)
+                _e(ann, ANNOTATION_NAMESPACE, "Connection", delayed="true")
+    if system.units:
+        units = _e(root, SSD_NS, "Units")
+        for unit in system.units.values():
+            u = _e(units, SSC_NS, "Unit", name=unit.name)
+            attrs = {k: str(v) for k, v in unit.exponents}
+            if unit.factor != 1.0:
+                attrs["factor"] = format_value(float(unit.factor))
+            if unit.offset != 0.0:
+                attrs["offset"] = format_value(float(unit.offset))
+            _e(u, SSC_NS, "BaseUnit", **attrs)
+    exp = system.experiment
+    ex = _e(root, SSD_NS, "DefaultExperiment", startTime=format_value(float(exp.start_time)),
+            stopTime=None if exp.stop_time is None else format_value(float(exp.stop_time)))
+    if exp.step_size is not None or exp.algorithm is not None:
+        anns = _e(ex, SSD_NS, "Annotations")
+        ann = _e(anns, SSC_NS, "Annotation", type=ANNOTATION_TYPE)
+        _e(ann, ANNOTATION_NAMESPACE, "Experiment",
+           stepSize=None if exp.step_size is None else format_value(float(exp.step_size)),
+           algorithm=exp.algorithm)
+    return _bytes(root)
+
+
+def _write_atomic(path: Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def write_system_structure(system: SystemStructure, dest: PathLike) -> Path:
+    """Write ``system`` as ``dest/SystemStructure.ssd`` plus ``dest/resources/*.ssv``
+    (see the module docstring). Returns the SSD's path. The FMUs are not copied."""
+    dest = Path(dest)
+    files: Dict[str, bytes] = {}
+    bindings: Dict[str, str] = {}
+    for comp in system.components.values():
+        if comp.parameters:
+            rel = f"resources/{comp.name}.ssv"
+            bindings[comp.name] = rel
+            files[rel] = parameter_set_xml(comp.name, comp.parameters)
+    for pset in system.parameter_sets.values():
+        rel = f"resources/{pset.name}.ssv"
+        if rel in files:
+            raise SSPError(f"parameter set {pset.name!r} has the name of a component, whose "
+                           f"start values are written to {rel}", str(dest))
+        files[rel] = parameter_set_xml(pset.name, pset.values)
+    files[SSD_NAME] = system_structure_xml(system, bindings)
+    for rel, data in sorted(files.items()):
+        _write_atomic(dest.joinpath(*rel.split("/")), data)
+    return dest / SSD_NAME
+
+
+# -- archives ---------------------------------------------------------------------
+
+def _source_files(source_dir: Path) -> List[Tuple[str, Path]]:
+    files = []
+    for path in sorted(source_dir.rglob("*")):
+        rel = path.relative_to(source_dir)
+        if any(part.startswith(".") or part == "__pycache__" for part in rel.parts):
+            continue
+        if path.is_symlink():
+            raise SSPError("symlinks are not packed", str(path))
+        if not path.is_file() or path.name.endswith(_SKIP_SUFFIXES):
+            continue
+        files.append((rel.as_posix(), path))
+    return files
+
+
+def archive_entries(source_dir: PathLike, fmu_dir: PathLike) -> List[Tuple[str, Path]]:
+    """``(name in the archive, file)`` of what ``pack_archive`` packs, sorted.
+    The SSD is read (and schema-checked) to find the FMUs it references."""
+    from .reader import read_system_structure
+    source_dir, fmu_dir = Path(source_dir), Path(fmu_dir)
+    system = read_system_structure(source_dir, require_sources=False)
+    entries = dict(_source_files(source_dir))
+    for comp in system.components.values():
+        rel = PurePosixPath(Path(comp.source).relative_to(source_dir).as_posix()).as_posix()
+        fmu = fmu_dir / Path(rel).name
+        if not fmu.is_file():
+            if rel in entries:
+                continue                  # the scenario ships this FMU itself
+            raise SSPError(f"FMU {Path(rel).name} not found in {fmu_dir} (run quadload build)",
+                           comp.location or str(source_dir))
+        entries[rel] = fmu
+    return sorted(entries.items())
+
+
+def inputs_digest(entries: Iterable[Tuple[str, Path]]) -> str:
+    h = hashlib.sha256()
+    for name, path in entries:
+        data = path.read_bytes()
+        h.update(name.encode() + b"\0" + str(len(data)).encode() + b"\0" + data)
+    return h.hexdigest()
+
+
+def archive_digest(path: PathLike) -> Optional[str]:
+    """The input digest recorded in an archive's zip comment (None if absent)."""
+    try:
+        with zipfile.ZipFile(path) as zf:
+            comment = zf.comment
+    except (OSError, zipfile.BadZipFile):
+        return None
+    if comment.startswith(DIGEST_PREFIX):
+        return comment[len(DIGEST_PREFIX):].decode("ascii", "replace")
+    return None
+
+
+def _pack(entries: List[Tuple[str, Path]], out: Path, digest: str) -> Path:
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", suffix=".part", dir=out.parent)
+    os.close(fd)
+    try:
+        with zipfile.ZipFile(tmp, "w") as zf:
+            for name, path in entries:
+                info = zipfile.ZipInfo(name, ZIP_DATE)
+                info.create_system = 3
+                info.external_attr = 0o100644 << 16
+                # an FMU is a zip already: store it
+                info.compress_type = zipfile.ZIP_STORED if name.endswith(".fmu") \
+                    else zipfile.ZIP_DEFLATED
+                zf.writestr(info, path.read_bytes(), compresslevel=9)
+            zf.comment = DIGEST_PREFIX + digest.encode("ascii")
+        os.chmod(tmp, 0o644)                 # mkstemp makes it private
+        os.replace(tmp, out)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+    return out
+
+
+def pack_archive(source_dir: PathLike, fmu_dir: PathLike, out_path: PathLike) -> Path:
+    """Pack the scenario source ``source_dir`` and the FMUs its SSD references
+    (from ``fmu_dir``) into ``out_path`` (written to a temporary file, then
+    renamed). Returns ``out_path``."""
+    entries = archive_entries(source_dir, fmu_dir)
+    return _pack(entries, Path(out_path), inputs_digest(entries))
+
+
+def scenario_dirs(ssp_dir: PathLike) -> Dict[str, Path]:
+    """``{name: ssp_dir/name}`` of every scenario source (a folder with an SSD)."""
+    ssp_dir = Path(ssp_dir)
+    if not ssp_dir.is_dir():
+        return {}
+    return {p.name: p for p in sorted(ssp_dir.iterdir())
+            if p.is_dir() and (p / SSD_NAME).is_file() and not p.name.startswith(".")}
+
+
+def build_archive(source_dir: PathLike, fmu_dir: PathLike, out_path: PathLike,
+                  force: bool = False) -> Tuple[Path, bool]:
+    """Pack unless ``out_path`` is up to date; returns ``(path, rebuilt)``."""
+    entries = archive_entries(source_dir, fmu_dir)
+    digest = inputs_digest(entries)
+    out = Path(out_path)
+    if not force and out.is_file() and archive_digest(out) == digest:
+        return out, False
+    return _pack(entries, out, digest), True
+
+
+def build_archives(fmu_dir: PathLike, ssp_dir: PathLike, force: bool = False,
+                   names: Optional[Iterable[str]] = None) -> Dict[str, Path]:
+    """Pack every scenario ``ssp_dir/<name>/`` into ``ssp_dir/<name>.ssp``,
+    skipping archives already up to date. Returns ``{name: archive}``."""
+    sources = scenario_dirs(ssp_dir)
+    if names is not None:
+        wanted = list(names)
+        unknown = [n for n in wanted if n not in sources]
+        if unknown:
+            raise SSPError(f"no scenario {unknown[0]!r} (scenarios: {', '.join(sources)})",
+                           str(ssp_dir))
+        sources = {n: sources[n] for n in wanted}
+    return {name: build_archive(src, fmu_dir, Path(ssp_dir) / f"{name}.ssp", force)[0]
+            for name, src in sources.items()}
