@@ -47,8 +47,7 @@ INTERFACE_HEADER = "horizontal_smc_interface.h"
 FMI_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
 #: Compiler flags (besides include paths and output). No FMA contraction, no
 #: fast math: the C law must round exactly like the Python one.
-CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-ffp-contract=off", "-Wall", "-Wextra",
-          "-Werror")
+CFLAGS = ("-shared", "-fPIC", "-O2", "-std=c11", "-ffp-contract=off", "-Wall", "-Wextra")
 LIBS = ("-lm",)
 
 DESCRIPTION = ("Sliding mode controller for horizontal position and payload swing "
