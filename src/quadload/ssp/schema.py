@@ -92,6 +92,26 @@ def _clean(message: str) -> str:
     return message.strip().rstrip(".")
 
 
+def _label(tree, error, elem: str) -> str:
+    """``elem`` plus what identifies the offending element (its name, or a
+    connection's ends), found through the error's XPath."""
+    try:
+        found = tree.xpath(error.path, namespaces=NAMESPACES) if error.path else []
+    except etree.XPathError:
+        found = []
+    if not found or not hasattr(found[0], "get"):
+        return elem
+    el = found[0]
+    if el.tag == f"{{{SSD_NS}}}Connection":
+        ends = []
+        for side in ("start", "end"):
+            element, connector = el.get(f"{side}Element"), el.get(f"{side}Connector")
+            ends.append(".".join(x for x in (element, connector) if x) or "?")
+        return f"{elem} {ends[0]} -> {ends[1]}"
+    name = el.get("name")
+    return f"{elem} {name}" if name else elem
+
+
 def validate(tree_or_element, kind: str, display: str) -> None:
     """Validate against the SSP 1.0 schema for ``kind`` (``"ssd"`` or ``"ssv"``);
     raise ``SSPError`` for the first violation."""
@@ -115,6 +135,7 @@ def validate(tree_or_element, kind: str, display: str) -> None:
         elem, attribute, reason = match.groups()
         if attribute:
             reason = f"attribute '{attribute}': {reason}"
+        elem = _label(target, error, elem)
     else:
         elem, reason = "XML", message
     raise SSPError(f"{reason} (SSP 1.0 schema)", Location(display, error.line or None, elem))
