@@ -50,6 +50,7 @@ class QuadrotorPendulum(Fmi2Slave):
     get_real = slave.get_real
     set_real = slave.set_real
     set_integer = slave.set_integer
+    set_boolean = slave.set_boolean
     to_xml = slave.to_xml
 
     def __init__(self, **kwargs):

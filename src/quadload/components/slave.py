@@ -121,6 +121,11 @@ def declare(slave: Fmi2Slave, variables: Sequence[Variable]) -> None:
                        if variables[vr].causality != "output"}
     slave._settable_in_step = {vr: n for vr, n in slave._settable.items()
                                if variables[vr].variability != "fixed"}
+    # The same rule for the Integer and Boolean parameters (set_integer/set_boolean).
+    slave._settable_other = {vr: v.name for vr, v in enumerate(variables)
+                             if v.type != "Real" and v.causality != "output"}
+    slave._settable_other_in_step = {vr: n for vr, n in slave._settable_other.items()
+                                     if variables[vr].variability != "fixed"}
     slave._stale = True
     slave._configured = False
 
@@ -155,11 +160,28 @@ def set_real(self, vrs, values):
     self._stale = True
 
 
-def set_integer(self, vrs, values):
-    """``fmi2SetInteger`` with the same rules as ``set_real``."""
-    Fmi2Slave.set_integer(self, vrs, values)
+def _set_other(self, vrs, values, type_name, convert):
+    names = self._settable_other
+    for vr in vrs:
+        if vr not in names or self._variables[vr].type != type_name:
+            what = self._names[vr] if 0 <= vr < len(self._names) else f"value reference {vr}"
+            raise ValueError(f"{what} cannot be set now (a fixed parameter after "
+                             f"initialisation, or not of type {type_name})")
+    d = self.__dict__
+    for vr, value in zip(vrs, values):
+        d[names[vr]] = convert(value)
     self._configured = False
     self._stale = True
+
+
+def set_integer(self, vrs, values):
+    """``fmi2SetInteger`` with the same rules as ``set_real``."""
+    _set_other(self, vrs, values, "Integer", int)
+
+
+def set_boolean(self, vrs, values):
+    """``fmi2SetBoolean`` with the same rules as ``set_real``."""
+    _set_other(self, vrs, values, "Boolean", bool)
 
 
 def enter_step_mode(self) -> None:
@@ -168,6 +190,7 @@ def enter_step_mode(self) -> None:
         self._configure()
         self._configured = True
     self._settable = self._settable_in_step
+    self._settable_other = self._settable_other_in_step
     self._stale = True
 
 

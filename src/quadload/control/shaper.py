@@ -131,7 +131,8 @@ class ShapingFilter:
         self._prune()
 
     def _prune(self) -> None:
-        drop = min(self._cursor) if self._cursor else 0
+        # impulses without delay never read the history (their cursor stays -1)
+        drop = min((j for j, d in zip(self._cursor, self.delays) if d != 0.0), default=0)
         if drop > 4096:
             del self._times[:drop]
             del self._values[:drop]
