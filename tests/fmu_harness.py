@@ -1,0 +1,167 @@
+"""A small FMPy harness: one co-simulation FMU instance addressed by variable name.
+
+    with Instance(fmu_paths["HorizontalSMC"], parameters={"k_lambda": 0.5}) as smc:
+        smc.set(fz=13.734, x_ref=1.0)
+        fx, sigma = smc.get("fx", "sigma")
+        smc.step(0.001)
+
+Parameters are set before initialisation, inputs at any time; ``get`` reads
+Reals (the outputs of a direct-feedthrough FMU answer to the inputs last set);
+``step`` advances the communication time. Every log message of the FMU is kept
+in ``messages`` as ``(status, text)``. A failing call raises FMPy's
+``FMICallException`` (``.status``: 2 discard, 3 error, 4 fatal); after a fatal
+status the instance refuses further calls and is not freed (see ``close``).
+Each FMU file is read and extracted once per session.
+"""
+from __future__ import annotations
+
+import atexit
+import shutil
+from ctypes import byref
+from pathlib import Path
+from typing import Dict, List, Mapping, Optional, Tuple
+
+from fmpy import extract, read_model_description
+from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
+from fmpy import calloc, free
+from fmpy.fmi1 import FMICallException
+from fmpy.logging import addLoggerProxy
+
+FMI2_FATAL = 4
+
+_description_cache: Dict[Path, object] = {}
+_unzip_cache: Dict[Path, str] = {}
+
+
+def _description(path: Path):
+    if path not in _description_cache:
+        _description_cache[path] = read_model_description(str(path))
+    return _description_cache[path]
+
+
+def _unzipped(path: Path) -> str:
+    """Extract each FMU once per test session (instances share the directory)."""
+    if path not in _unzip_cache:
+        _unzip_cache[path] = extract(str(path))
+    return _unzip_cache[path]
+
+
+def cleanup() -> None:
+    """Remove the extracted FMUs (called at the end of the session)."""
+    for directory in _unzip_cache.values():
+        shutil.rmtree(directory, ignore_errors=True)
+    _unzip_cache.clear()
+
+
+atexit.register(cleanup)
+
+
+class Instance:
+    """One instantiated FMU. ``initialize`` (default: on construction) sets the
+    given parameters inside initialisation mode."""
+
+    _count = 0
+
+    def __init__(self, path, parameters: Optional[Mapping[str, object]] = None,
+                 start_time: float = 0.0, initialize: bool = True):
+        path = Path(path)
+        md = _description(path)
+        self.variables = {v.name: v for v in md.modelVariables}
+        Instance._count += 1
+        self.messages: List[Tuple[int, str]] = []
+        self._callbacks = fmi2CallbackFunctions()
+        self._callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self._callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
+        self._callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
+        addLoggerProxy(byref(self._callbacks))   # formats printf-style messages natively
+        self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=_unzipped(path),
+                             modelIdentifier=md.coSimulation.modelIdentifier,
+                             instanceName=f"{md.modelName}_{Instance._count}")
+        self.fmu.instantiate(callbacks=self._callbacks, loggingOn=True)
+        self.time = start_time
+        self._freed = False
+        self._fatal = False
+        if initialize:
+            self.initialize(parameters or {})
+
+    def _log(self, env, instance, status, category, message):
+        self.messages.append((status, message.decode("utf-8", "replace")))
+
+    def log_text(self) -> str:
+        return "\n".join(text for _, text in self.messages)
+
+    @property
+    def fatal(self) -> bool:
+        """The FMU returned or logged fmi2Fatal: FMI 2.0 allows no further call."""
+        return self._fatal or any(status == FMI2_FATAL for status, _ in self.messages)
+
+    def _call(self, function, *args, **kwargs):
+        if self.fatal:
+            raise RuntimeError("the FMU instance is in the fatal state; no FMI call is allowed")
+        try:
+            return function(*args, **kwargs)
+        except FMICallException as err:
+            self._fatal = self._fatal or err.status == FMI2_FATAL
+            raise
+
+    def vr(self, name: str) -> int:
+        return self.variables[name].valueReference
+
+    def initialize(self, parameters: Mapping[str, object] = {}) -> None:
+        self._call(self.fmu.setupExperiment, startTime=self.time)
+        self._call(self.fmu.enterInitializationMode)
+        self.set(**parameters)
+        self._call(self.fmu.exitInitializationMode)
+
+    def set(self, **values) -> None:
+        """Set variables by name (Real, Integer or Boolean as declared)."""
+        for name, value in values.items():
+            kind = self.variables[name].type
+            vr = [self.vr(name)]
+            if kind == "Real":
+                self._call(self.fmu.setReal, vr, [float(value)])
+            elif kind == "Integer":
+                self._call(self.fmu.setInteger, vr, [int(value)])
+            elif kind == "Boolean":
+                self._call(self.fmu.setBoolean, vr, [bool(value)])
+            else:  # pragma: no cover - quadload FMUs have no strings
+                raise TypeError(f"{name}: unsupported type {kind}")
+
+    def get(self, *names: str) -> List[float]:
+        """Reals by name."""
+        return self._call(self.fmu.getReal, [self.vr(n) for n in names])
+
+    def get1(self, name: str) -> float:
+        return self.get(name)[0]
+
+    def step(self, h: float) -> None:
+        self._call(self.fmu.doStep, currentCommunicationPoint=self.time, communicationStepSize=h)
+        self.time += h
+
+    def close(self) -> None:
+        """Terminate and free the instance; safe to call twice.
+
+        A fatal instance is left alone (FMI 2.0 allows no call after fmi2Fatal).
+        This also matters in practice: pythonfmu 0.7 already releases its Python
+        objects when it reports an exception, and fmi2FreeInstance would release
+        them a second time (a crash at a later garbage collection).
+        The shared library stays loaded for the next instance.
+        """
+        if self._freed:
+            return
+        self._freed = True
+        if self.fatal:
+            return
+        try:
+            self.fmu.terminate()
+        except FMICallException:
+            pass  # an instance in the error state may refuse; freeing still works
+        if not self.fatal:
+            self.fmu.fmi2FreeInstance(self.fmu.component)
+
+    def __enter__(self) -> "Instance":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
