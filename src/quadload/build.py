@@ -5,13 +5,20 @@ of ``quadload.components`` with a unique name) and the pure-Python part of
 quadload it needs (``physics``, ``control``, ``components/slave.py``): the FMU
 needs a Python of the same minor version and nothing else installed.
 
-Two fixes over a plain ``pythonfmu build``:
+Fixes over a plain ``pythonfmu build`` (Linux):
 
-* the Linux binary gets ``libpythonX.Y.so.1.0`` as a needed library
-  (``patchelf --add-needed``), with the building interpreter's library
-  directory as run path, so the FMU loads in hosts without Python in the
-  process (the ``ecos`` command line, C++ libcosim) and not only in Python
-  hosts that already loaded libpython;
+* the FMU's binary ``binaries/linux64/<model>.so`` is ``fmi2_guard``
+  (``components/fmi2_guard.c``, compiled here with gcc against FMPy's FMI 2
+  headers), which forwards to pythonfmu's library shipped next to it as
+  ``pythonfmu-export.so``: it turns pythonfmu's fmi2Fatal for a Python
+  exception into fmi2Error, never calls an instance again after it raised
+  (pythonfmu would release its Python objects twice and crash the host),
+  logs the exception as one line, and loads libpython with RTLD_GLOBAL;
+* both libraries name ``libpythonX.Y.so.1.0`` as a needed library (the
+  guard by linking, pythonfmu's by ``patchelf --add-needed``), with the
+  building interpreter's library directory as run path, so the FMU loads in
+  hosts without Python in the process (the ``ecos`` command line, C++
+  libcosim) and not only in Python hosts that already loaded libpython;
 * the GUID derives from a digest of every input of the build, so a rebuild
   from unchanged sources is skipped (idempotent) and a changed source is
   detected as stale.
@@ -40,6 +47,10 @@ EMBEDDED = ("__init__.py", "physics", "control", "components/__init__.py", "comp
 
 #: ZIP timestamp of every entry, for reproducible archives.
 ZIP_DATE = (2020, 1, 1, 0, 0, 0)
+
+GUARD_SOURCE = paths.PACKAGE_DIR / "components" / "fmi2_guard.c"
+#: pythonfmu's export library inside the FMU, loaded by the guard
+INNER_LIBRARY = "pythonfmu-export.so"
 
 
 class BuildError(RuntimeError):
@@ -75,7 +86,8 @@ def source_digest(model_name: str) -> str:
     for part in (model_name, __version__, pythonfmu.__version__, sysconfig.get_python_version(),
                  sys.platform):
         h.update(part.encode() + b"\0")
-    for path in [script, Path(__file__).resolve(), *_embedded_files()]:
+    h.update(" ".join(_guard_command(Path("guard.so"))).encode() + b"\0")
+    for path in [script, Path(__file__).resolve(), GUARD_SOURCE, *_embedded_files()]:
         h.update(str(path.relative_to(paths.PACKAGE_DIR)).encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
     return h.hexdigest()
@@ -129,17 +141,41 @@ def link_libpython(binary: Path) -> None:
         subprocess.run([exe, "--set-rpath", libdir, str(binary)], check=True)
 
 
-def _rewrite(fmu: Path, target: Path, workdir: Path) -> None:
-    """Copy ``fmu`` to ``target`` with a patched Linux binary, sorted entries and
-    fixed timestamps."""
+def _guard_command(output: Path) -> List[str]:
+    import fmpy
+    headers = Path(fmpy.__file__).parent / "c-code"
+    libdir = sysconfig.get_config_var("LIBDIR") or ""
+    soname = python_soname()
+    return [os.environ.get("CC", "gcc"), "-shared", "-fPIC", "-O2", "-std=c11", "-Wall",
+            f"-I{headers}", f'-DINNER_LIBRARY="{INNER_LIBRARY}"', f'-DPYTHON_LIBRARY="{soname}"',
+            str(GUARD_SOURCE), "-o", str(output), "-ldl", f"-L{libdir}",
+            "-Wl,--no-as-needed", f"-l:{soname}", f"-Wl,-rpath,{libdir}", "-Wl,--enable-new-dtags"]
+
+
+def compile_guard(output: Path) -> Path:
+    """Compile ``fmi2_guard.c`` into ``output`` (gcc, or ``$CC``)."""
+    command = _guard_command(output)
+    if shutil.which(command[0]) is None:
+        raise BuildError(f"{command[0]} is not installed: a C compiler is needed to build the "
+                         "FMUs' binary (apt-get install gcc)")
+    done = subprocess.run(command, capture_output=True, text=True)
+    if done.returncode != 0:
+        raise BuildError(f"compiling {GUARD_SOURCE.name} failed: {done.stderr.strip()}")
+    return output
+
+
+def _rewrite(fmu: Path, target: Path, workdir: Path, model_name: str) -> None:
+    """Copy ``fmu`` to ``target`` with the guard as Linux binary, pythonfmu's
+    library patched next to it, sorted entries and fixed timestamps."""
     with zipfile.ZipFile(fmu) as src:
         entries = {info.filename: src.read(info) for info in src.infolist() if not info.is_dir()}
-    for name in list(entries):
-        if name.startswith("binaries/linux64/") and name.endswith(".so"):
-            binary = workdir / Path(name).name
-            binary.write_bytes(entries[name])
-            link_libpython(binary)
-            entries[name] = binary.read_bytes()
+    binary = f"binaries/linux64/{model_name}.so"
+    if binary in entries:
+        inner = workdir / INNER_LIBRARY
+        inner.write_bytes(entries.pop(binary))
+        link_libpython(inner)
+        entries[f"binaries/linux64/{INNER_LIBRARY}"] = inner.read_bytes()
+        entries[binary] = compile_guard(workdir / f"{model_name}.so").read_bytes()
     with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
         for name in sorted(entries):
             info = zipfile.ZipInfo(name, ZIP_DATE)
@@ -184,7 +220,7 @@ def build_fmu(model_name: str, dest: Path, force: bool = False) -> Path:
                 sys.path.remove(str(stage))
         partial = dest / f".{model_name}.fmu.part"
         try:
-            _rewrite(Path(built), partial, tmp)
+            _rewrite(Path(built), partial, tmp, model_name)
             os.replace(partial, target)
         finally:
             partial.unlink(missing_ok=True)

@@ -1,0 +1,201 @@
+"""``quadload`` command line: thin — parse, call, report.
+
+    quadload build [--force]
+    quadload info SSP
+    quadload run SSP [--stop-time T] [--step H] [--algorithm gauss-seidel|jacobi]
+                     [--parameter-set NAME] [--set comp.var=value ...]
+                     [--change T:comp.var=value ...] [--delay START=END ...]
+                     [--output results.csv] [--output-interval DT]
+                     [--plot figure.png] [--metrics-json metrics.json]
+    quadload paper [--out DIR]
+    quadload sweep SPEC [--scheduler tcp://host:port] [--report]
+
+``SSP`` is an ``.ssp`` archive, a directory holding ``SystemStructure.ssd``,
+or the name of a shipped scenario (``smc_step``; its archive is built when
+missing or stale). Errors are one line on stderr with a non-zero exit code;
+``--debug`` shows the traceback.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+from typing import List, Optional, Sequence
+
+from . import __version__
+from .errors import ParameterError, QuadloadError
+
+EXIT_INTERRUPTED = 130
+
+
+def _assignment(text: str):
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    if not sep or not key or "." not in key or not value.strip():
+        raise ParameterError(f"malformed assignment {text!r}: expected component.variable=value", "--set")
+    return key, value.strip()
+
+
+def _delay(text: str):
+    start, sep, end = text.partition("=")
+    if not sep or "." not in start or "." not in end:
+        raise ParameterError(f"malformed delay {text!r}: expected START=END, e.g. "
+                             "horizontal.fx=altitude.fx", "--delay")
+    return start.strip(), end.strip()
+
+
+def _log_to_stderr(record) -> None:
+    if record.status >= 1:
+        print(f"quadload: {record}", file=sys.stderr)
+
+
+# -- commands ------------------------------------------------------------------
+
+def cmd_build(args) -> int:
+    from .scenarios import build_all
+    for kind, name, path in build_all(force=args.force):
+        print(f"{kind} {name}: {path}")
+    return 0
+
+
+def cmd_info(args) -> int:
+    from .scenarios import open_system
+    from .master.execution import describe
+    with open_system(args.ssp) as system:
+        print(describe(system))
+    return 0
+
+
+def cmd_run(args) -> int:
+    from .master.execution import RunOptions, run_system
+    from .master.manipulators import parse_change
+    from .scenarios import open_system
+
+    options = RunOptions(
+        start_time=args.start_time, stop_time=args.stop_time, step_size=args.step,
+        algorithm=args.algorithm,
+        assignments=[_assignment(a) for a in args.set],
+        changes=[parse_change(c) for c in args.change],
+        delays=[_delay(d) for d in args.delay],
+        output_interval=args.output_interval,
+        csv=Path(args.output) if args.output else None,
+        keep_in_memory=bool(args.plot or args.metrics_json),
+        progress=None if not args.no_progress else False,
+        log=_log_to_stderr,
+    )
+    with open_system(args.ssp, parameter_set=args.parameter_set) as system:
+        run = run_system(system, options)
+    written: List[Path] = [run.csv_path] if run.csv_path else []
+    if run.result is not None and len(run.result):
+        suffix = "" if run.complete else ".partial"
+        if args.metrics_json:
+            from .analysis.metrics import metrics_from_result
+            from .atomic import write_json
+            target = Path(args.metrics_json)
+            target = target.with_name(target.stem + suffix + (target.suffix or ".json"))
+            written.append(write_json(target, metrics_from_result(run.result)))
+        if args.plot:
+            from .experiments.plots import plot_responses
+            target = Path(args.plot)
+            target = target.with_name(target.stem + suffix + (target.suffix or ".png"))
+            written.append(plot_responses({run.system.name: run.result}, target, title=run.system.name))
+    for path in written:
+        print(f"wrote {path}")
+    if run.error is not None:
+        raise run.error
+    print(f"{run.system.name}: {run.algorithm}, {run.steps_done} steps of {run.step_size:g} s "
+          f"to t = {run.time_reached:g} s in {run.wall_time:.2f} s")
+    return 0
+
+
+def cmd_paper(args) -> int:
+    from .experiments.paper import main as paper_main
+    return paper_main(out=Path(args.out), step=args.step, progress=not args.no_progress)
+
+
+def cmd_sweep(args) -> int:
+    from .experiments.sweep import main as sweep_main
+    return sweep_main(args)
+
+
+# -- parser ----------------------------------------------------------------------
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="quadload", description=__doc__.split("\n\n")[0])
+    parser.add_argument("--version", action="version", version=f"quadload {__version__}")
+    parser.add_argument("--debug", action="store_true", help="show tracebacks")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    p = sub.add_parser("build", help="build the FMUs (fmus/) and SSP archives (ssp/*.ssp)")
+    p.add_argument("--force", action="store_true", help="rebuild even when up to date")
+    p.set_defaults(func=cmd_build)
+
+    p = sub.add_parser("info", help="components, connections, parameter sets, step order and loops")
+    p.add_argument("ssp", help=".ssp archive, directory with SystemStructure.ssd, or scenario name")
+    p.set_defaults(func=cmd_info)
+
+    p = sub.add_parser("run", help="run a system structure")
+    p.add_argument("ssp", help=".ssp archive, directory with SystemStructure.ssd, or scenario name")
+    p.add_argument("--start-time", type=float, help="start time [s] (default: the SSD's)")
+    p.add_argument("--stop-time", type=float, help="stop time [s] (default: the SSD's)")
+    p.add_argument("--step", type=float, help="communication step [s] (default: the SSD's)")
+    p.add_argument("--algorithm", choices=("gauss-seidel", "jacobi"),
+                   help="co-simulation algorithm (default: the SSD's, else gauss-seidel)")
+    p.add_argument("--parameter-set", metavar="NAME", help="apply resources/NAME.ssv of the archive")
+    p.add_argument("--set", action="append", default=[], metavar="COMP.VAR=VALUE",
+                   help="set a start value (repeatable)")
+    p.add_argument("--change", action="append", default=[], metavar="T:COMP.VAR=VALUE",
+                   help="change an input or tunable parameter at time T (repeatable)")
+    p.add_argument("--delay", action="append", default=[], metavar="START=END",
+                   help="delay the connection START -> END by one step (breaks a loop)")
+    p.add_argument("--output", "-o", metavar="CSV", help="write the time series (time, comp.var, ...)")
+    p.add_argument("--output-interval", type=float, metavar="DT",
+                   help="record every DT seconds (a multiple of the step)")
+    p.add_argument("--plot", metavar="PNG", help="plot x, z, alpha, theta and fx")
+    p.add_argument("--metrics-json", metavar="JSON", help="write the MODEL.md §7 metrics")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_run)
+
+    p = sub.add_parser("paper", help="reproduce the paper's tables and figures")
+    p.add_argument("--out", default="out/paper", help="output directory (default out/paper)")
+    p.add_argument("--step", type=float, default=None, help="communication step [s] (default 1 ms)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("sweep", help="run a design study on Dask")
+    p.add_argument("spec", nargs="?", help="sweep specification (YAML or TOML)")
+    p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:port)")
+    p.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
+    p.add_argument("--out", default=None, help="results file (default from the spec)")
+    p.add_argument("--report", action="store_true", help="write the plots of the results")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=cmd_sweep)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return args.func(args)
+    except QuadloadError as exc:
+        if args.debug:
+            raise
+        print(f"quadload: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        if args.debug:
+            raise
+        print("quadload: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except Exception as exc:  # a bug: still one line unless --debug
+        if args.debug:
+            raise
+        first = str(exc).splitlines()[0] if str(exc) else ""
+        print(f"quadload: internal error: {type(exc).__name__}: {first} (run with --debug for the "
+              "traceback)", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

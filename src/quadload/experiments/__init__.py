@@ -1,0 +1,1 @@
+"""Experiments built on the master: the paper reproduction, sweeps, plots."""

@@ -1,0 +1,134 @@
+"""Dependencies between the FMUs of a system: step order and algebraic loops.
+
+Nodes are ports ``component.variable``. A connection ``A.y -> B.u`` is an edge
+``A.y -> B.u``; inside an FMU an input ``u`` is an edge ``B.u -> B.y`` to every
+output ``y`` that depends on it directly (``ModelStructure/Outputs`` of the
+model description; an output without a ``dependencies`` attribute depends on
+every input, as FMI 2.0 says). A cycle in this graph is an algebraic loop.
+A delayed connection (the end reads the start's value of the previous
+communication step) is not an edge.
+
+Component level: ``A`` must be evaluated before ``B`` at a communication
+point when a non-delayed connection joins an output of ``A`` that depends on
+``A``'s inputs (a *feedthrough* output) to ``B``. Outputs that do not depend on
+inputs (states) are known from the previous step and impose no order.
+"""
+from __future__ import annotations
+
+import graphlib
+from dataclasses import dataclass
+from typing import Dict, FrozenSet, Iterable, List, Mapping, Sequence, Set, Tuple
+
+from ..errors import AlgebraicLoopError
+from ..ssp.model import Connection
+
+
+@dataclass(frozen=True)
+class Dependencies:
+    """For one FMU: output name -> the input names it depends on directly."""
+
+    outputs: Mapping[str, FrozenSet[str]]
+
+    @classmethod
+    def from_model_description(cls, md) -> "Dependencies":
+        inputs = [v for v in md.modelVariables if v.causality == "input"]
+        declared = {u.variable.name: u for u in md.outputs}
+        result: Dict[str, FrozenSet[str]] = {}
+        for v in md.modelVariables:
+            if v.causality != "output":
+                continue
+            unknown = declared.get(v.name)
+            if unknown is None or unknown.dependencies is None:
+                deps = frozenset(i.name for i in inputs)       # unknown: all inputs
+            else:
+                deps = frozenset(d.name for d in unknown.dependencies if d.causality == "input")
+            result[v.name] = deps
+        return cls(result)
+
+    def feedthrough(self, output: str) -> bool:
+        return bool(self.outputs.get(output))
+
+
+@dataclass(frozen=True)
+class Schedule:
+    """The result of the analysis: who is evaluated when."""
+
+    #: components evaluated at a communication point before the plant-like ones
+    #: step (those with a connected feedthrough output), in dependency order
+    evaluation_order: Tuple[str, ...]
+    #: every component, in the order they are stepped (evaluation order first)
+    step_order: Tuple[str, ...]
+    #: connections that break a loop because they are delayed
+    delayed: Tuple[Connection, ...]
+
+    def is_feedthrough(self, component: str) -> bool:
+        return component in self.evaluation_order
+
+
+def _describe_cycle(cycle: Sequence[str], connections: Iterable[Connection]) -> str:
+    by_ends = {(c.start, c.end): c for c in connections}
+    links = []
+    for a, b in zip(cycle, cycle[1:]):
+        c = by_ends.get((a, b))
+        if c is not None:
+            links.append(str(c))
+    components = sorted({p.rsplit(".", 1)[0] for p in cycle})
+    return (f"algebraic loop through {', '.join(components)}: {' -> '.join(cycle)}; "
+            f"connections in the cycle: {'; '.join(links) or '-'}. Mark one of them delayed "
+            f"(SSD annotation <ql:Connection delayed=\"true\"/>) or pass --delay START=END")
+
+
+def _ordered_static_order(nodes: Sequence[str], edges: Iterable[Tuple[str, str]]) -> List[str]:
+    """Topological order, ties broken by the position in ``nodes`` (deterministic)."""
+    rank = {n: i for i, n in enumerate(nodes)}
+    sorter = graphlib.TopologicalSorter({n: set() for n in nodes})
+    for a, b in edges:
+        sorter.add(b, a)
+    sorter.prepare()
+    order: List[str] = []
+    while sorter.is_active():
+        ready = sorted(sorter.get_ready(), key=rank.__getitem__)
+        order.extend(ready)
+        sorter.done(*ready)
+    return order
+
+
+def analyse(components: Sequence[str], connections: Sequence[Connection],
+            dependencies: Mapping[str, Dependencies]) -> Schedule:
+    """Step order of ``components``; raises ``AlgebraicLoopError`` with the cycle."""
+    live = [c for c in connections if not c.delayed]
+
+    # Port level: find algebraic loops.
+    ports: List[str] = []
+    edges: Set[Tuple[str, str]] = set()
+    for name in components:
+        for out, ins in sorted(dependencies[name].outputs.items()):
+            ports.append(f"{name}.{out}")
+            for i in sorted(ins):
+                edges.add((f"{name}.{i}", f"{name}.{out}"))
+    for c in live:
+        edges.add((c.start, c.end))
+    graph: Dict[str, Set[str]] = {}
+    for a, b in sorted(edges):
+        graph.setdefault(b, set()).add(a)
+    try:
+        graphlib.TopologicalSorter(graph).prepare()
+    except graphlib.CycleError as exc:
+        cycle = list(exc.args[1])
+        raise AlgebraicLoopError(_describe_cycle(cycle, live)) from None
+
+    # Component level: who must be evaluated before whom at a communication point.
+    feeding = [c for c in live if dependencies[c.start_component].feedthrough(c.start_connector)]
+    evaluated = {c.start_component for c in feeding}
+    comp_edges = {(c.start_component, c.end_component) for c in feeding}
+    try:
+        order = _ordered_static_order(list(components), sorted(comp_edges))
+    except graphlib.CycleError as exc:
+        cycle = list(exc.args[1])
+        raise AlgebraicLoopError(
+            "components " + " -> ".join(cycle) + " feed each other's feedthrough outputs; "
+            "their FMUs would have to be evaluated in parts (one output at a time), which "
+            "this master does not do: delay one of the connections between them") from None
+    evaluation = tuple(n for n in order if n in evaluated)
+    rest = tuple(n for n in order if n not in evaluated)
+    return Schedule(evaluation, evaluation + rest, tuple(c for c in connections if c.delayed))
