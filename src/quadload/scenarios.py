@@ -1,0 +1,82 @@
+"""The shipped scenarios: what a name on the command line means, and making
+sure their FMUs and archives are built and current before a run.
+
+``smc_step`` (or ``ssp/smc_step``, or ``ssp/smc_step.ssp``) names the
+scenario whose sources are ``ssp/smc_step/``; it runs from the archive
+``ssp/smc_step.ssp``, rebuilt when its FMUs or sources changed. Any other
+path is read as it is.
+"""
+from __future__ import annotations
+
+import contextlib
+from pathlib import Path
+from typing import Iterator, List, Optional, Tuple
+
+from . import build, paths
+from .errors import SSPError
+from .ssp.model import SystemStructure
+
+
+def scenario_names() -> List[str]:
+    from .ssp.writer import scenario_dirs
+    return sorted(scenario_dirs(paths.ssp_source_dir())) if paths.ssp_source_dir().is_dir() else []
+
+
+def _scenario_of(arg: str) -> Optional[str]:
+    """The shipped scenario ``arg`` designates, if any."""
+    p = Path(arg)
+    source_dir = paths.ssp_source_dir()
+    names = scenario_names()
+    if not p.exists() and p.suffix == "" and p.name in names and len(p.parts) == 1:
+        return p.name
+    try:
+        resolved = p.resolve()
+    except OSError:
+        return None
+    for name in names:
+        if resolved in ((source_dir / name).resolve(), (source_dir / f"{name}.ssp").resolve()):
+            return name
+    return None
+
+
+def build_all(force: bool = False) -> List[Tuple[str, str, Path]]:
+    """FMUs (Python ones and the C SMC) and every scenario archive."""
+    from .native.build import build_native_smc
+    from .ssp.writer import build_archives
+    built = [("fmu", name, path) for name, path in build.build_fmus(force=force).items()]
+    built.append(("fmu", "HorizontalSMC_C", build_native_smc(force=force)))
+    archives = build_archives(paths.fmu_dir(), paths.ssp_source_dir(), force=force)
+    built += [("ssp", name, path) for name, path in archives.items()]
+    return built
+
+
+def ensure_scenario(name: str) -> Path:
+    """Build what ``name``'s archive needs and return the archive."""
+    from .ssp.writer import build_archives
+    build.build_fmus()
+    try:
+        from .native.build import build_native_smc
+        build_native_smc()
+    except build.BuildError:
+        pass        # only scenarios that use the C SMC need it; their run will say so
+    return build_archives(paths.fmu_dir(), paths.ssp_source_dir(), names=[name])[name]
+
+
+def resolve(arg: str) -> Path:
+    """The file to read for ``arg`` (building a shipped scenario's archive)."""
+    name = _scenario_of(arg)
+    if name is not None:
+        return ensure_scenario(name)
+    p = Path(arg)
+    if not p.exists():
+        known = ", ".join(scenario_names()) or "none"
+        raise SSPError(f"no such file or directory (shipped scenarios: {known})", arg)
+    return p
+
+
+@contextlib.contextmanager
+def open_system(arg: str, parameter_set: Optional[str] = None) -> Iterator[SystemStructure]:
+    """``with open_system("smc_step", "l2") as system:`` — resolved, read, checked."""
+    from .ssp.reader import open_system_structure
+    with open_system_structure(resolve(arg), parameter_set=parameter_set) as system:
+        yield system
