@@ -88,6 +88,10 @@ def _unit_hint(md_a, unit_a: str, md_b, unit_b: str) -> str:
             f"offset=\"{offset:.12g}\"/> to convert")
 
 
+def _a(word: str) -> str:
+    return f"an {word}" if word[:1].lower() in "aeiou" else f"a {word}"
+
+
 def _value_fits(fmu_type: str, given_type: str, value) -> bool:
     if fmu_type == given_type:
         return True
@@ -134,7 +138,7 @@ def wiring_errors(system: SystemStructure, model_descriptions: Mapping[str, obje
                                           f"counterpart", cwhere))
             elif var.causality != expected:
                 errors.append(WiringError(f"connector {conn.name!r} is declared {conn.kind} but "
-                                          f"is an {var.causality} of {fmu}", cwhere))
+                                          f"is {_a(var.causality)} of {fmu}", cwhere))
             if conn.type is not None and conn.type != var.type:
                 errors.append(WiringError(f"connector {conn.name!r} is declared {conn.type} but "
                                           f"is {var.type} in {fmu}", cwhere))
@@ -175,7 +179,7 @@ def wiring_errors(system: SystemStructure, model_descriptions: Mapping[str, obje
                 reason = ("runs from an input to an output (swap startConnector and "
                           "endConnector)")
             else:
-                reason = f"connects a {a.causality} to a {b.causality}"
+                reason = f"connects {_a(a.causality)} to {_a(b.causality)}"
             errors.append(WiringError(f"{reason}: connections run from an output to an input",
                                       where))
             continue
@@ -221,13 +225,13 @@ def wiring_errors(system: SystemStructure, model_descriptions: Mapping[str, obje
         settable = var.variability != "constant" and (
             var.causality in ("parameter", "input") or var.initial in ("exact", "approx"))
         if not settable:
-            errors.append(ParameterError(f"{comp_name}.{var_name} is a {var.variability} "
+            errors.append(ParameterError(f"{comp_name}.{var_name} is {_a(var.variability)} "
                                          f"{var.causality} of {fmu} and cannot be given a value",
                                          where))
             return
         if not _value_fits(var.type, type_, value):
             errors.append(ParameterError(f"{comp_name}.{var_name} is {var.type} in {fmu} but is "
-                                         f"given a {type_} value", where))
+                                         f"given {_a(type_)} value", where))
 
     for name, comp in system.components.items():
         for var_name, (type_, value) in comp.parameters.items():
