@@ -218,6 +218,9 @@ class Algorithm:
             self.get_outputs(slots[name])
         for name in rest:
             self.set_inputs(slots[name], self.values, None)
+            # again, so that outputs depending on the inputs (the plant's cable
+            # tension) answer to the inputs of t_0 in the first sample
+            self.get_outputs(slots[name])
         self.check_finite()
 
     def check_finite(self) -> None:
