@@ -753,3 +753,77 @@ def test_archive_attack_through_the_reader(tmp_path):
 def test_reader_errors_are_quadload_errors():
     for cls in (SSPError, WiringError, ParameterError):
         assert issubclass(cls, QuadloadError)
+
+
+# -- property: mutated SSD/SSV files read cleanly or fail with a clean error ------------------
+
+from hypothesis import HealthCheck, given, settings                     # noqa: E402
+from hypothesis import strategies as st                                 # noqa: E402
+from lxml import etree                                                  # noqa: E402
+
+from quadload.ssp.archive import safe_extract                           # noqa: E402
+from quadload.ssp.wiring import check_wiring, load_model_descriptions   # noqa: E402
+
+_VALUES = ["", " ", ".", "..", "../x", "/abs", "%00", "a.b", "plant", "resources/A.fmu",
+           "1e309", "nan", "-1", "0", "true", "x" * 300, "input", "output", "parameter",
+           "org.quadload", "\u00e9", "resources/plant.ssv"]
+_MUTATIONS = st.lists(st.tuples(st.sampled_from(["drop", "duplicate", "rename", "drop-attr",
+                                                 "set-attr", "rename-attr", "move"]),
+                                st.integers(0, 10_000), st.integers(0, 10_000),
+                                st.sampled_from(_VALUES)), min_size=1, max_size=3)
+
+
+def _mutate(data: bytes, mutations) -> bytes:
+    root = etree.fromstring(data)
+    for op, i, j, text in mutations:
+        elements = [e for e in root.iter() if isinstance(e.tag, str)]
+        el = elements[i % len(elements)]
+        parent = el.getparent()
+        other = elements[j % len(elements)]
+        attrs = sorted(el.attrib)
+        if op == "drop" and parent is not None:
+            parent.remove(el)
+        elif op == "duplicate" and parent is not None:
+            parent.insert(parent.index(el), etree.fromstring(etree.tostring(el)))
+        elif op == "rename":
+            el.tag = other.tag
+        elif op == "move" and parent is not None and el not in other.iterancestors() \
+                and el is not other:
+            parent.remove(el)
+            other.append(el)
+        elif attrs and op == "drop-attr":
+            del el.attrib[attrs[j % len(attrs)]]
+        elif attrs and op == "set-attr":
+            el.set(attrs[j % len(attrs)], text)
+        elif attrs and op == "rename-attr":
+            name = attrs[j % len(attrs)]
+            value = el.attrib.pop(name)
+            el.set(name + "x" if j % 2 else "name", value)
+    return etree.tostring(root, xml_declaration=True, encoding="UTF-8")
+
+
+@pytest.fixture(scope="module")
+def mutable_scenario(archives, tmp_path_factory):
+    root = tmp_path_factory.mktemp("mutable") / "smc_step"
+    safe_extract(archives["smc_step"], root)
+    originals = {rel: (root / rel).read_bytes()
+                 for rel in ("SystemStructure.ssd", "resources/plant.ssv", "resources/l2.ssv")}
+    return root, originals
+
+
+@settings(max_examples=120, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(target=st.sampled_from(["SystemStructure.ssd", "SystemStructure.ssd",
+                               "resources/plant.ssv", "resources/l2.ssv"]),
+       mutations=_MUTATIONS, parameter_set=st.sampled_from([None, "l2"]))
+def test_mutated_files_read_or_fail_cleanly(mutable_scenario, target, mutations, parameter_set):
+    root, originals = mutable_scenario
+    for rel, data in originals.items():
+        (root / rel).write_bytes(data)
+    (root / target).write_bytes(_mutate(originals[target], mutations))
+    try:
+        system = read_system_structure(root, parameter_set=parameter_set)
+        check_wiring(system, load_model_descriptions(system))
+    except QuadloadError as exc:
+        message = str(exc)
+        assert message and "\n" not in message and "Traceback" not in message
+        assert exc.where is not None          # names the file (and element)
