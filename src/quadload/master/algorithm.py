@@ -206,8 +206,14 @@ class Algorithm:
             if status > 1:
                 _fail(slot, "fmi2GetReal", status)
 
-    def initialize(self) -> None:
-        """Propagate values at t_0 (called in initialisation mode)."""
+    def initialize(self, exit_initialization_mode) -> None:
+        """Propagate values at t_0 in initialisation mode, then call
+        ``exit_initialization_mode()`` (which leaves it for every FMU)."""
+        self.propagate_initial_values()
+        exit_initialization_mode()
+
+    def propagate_initial_values(self) -> None:
+        """Gauss–Seidel: one pass in dependency order (phase 1 at t_0)."""
         slots = self.wiring.slots
         evaluated = set(self.schedule.evaluation_order)
         rest = [n for n in self.schedule.step_order if n not in evaluated]
@@ -333,11 +339,36 @@ class GaussSeidel(Algorithm):
 class Jacobi(Algorithm):
     name = JACOBI
 
-    def __init__(self, wiring: Wiring, schedule: Schedule):
+    def __init__(self, wiring: Wiring, schedule: Schedule, transformations: int = 0):
         super().__init__(wiring, schedule)
         slots = wiring.slots
         self.entries = [_Loop.entry(slots[n]) for n in schedule.step_order]
         self.snapshot = wiring.values.copy()
+        #: initialisation rounds, as libcosim counts them: one per FMU and
+        #: one per connection with a linear transformation
+        self.rounds = len(slots) + transformations
+
+    def _exchange(self) -> None:
+        """Every FMU receives the outputs of the previous round."""
+        np.copyto(self.snapshot, self.values)
+        for slot in self.wiring.slots.values():
+            self.set_inputs(slot, self.snapshot, None)
+
+    def initialize(self, exit_initialization_mode) -> None:
+        """libcosim's initialisation: ``rounds`` Jacobi iterations at t_0 in
+        initialisation mode (the first with the inputs' start values), one more
+        exchange, leave initialisation mode, read the outputs."""
+        slots = list(self.wiring.slots.values())
+        for r in range(self.rounds):
+            if r:
+                self._exchange()
+            for slot in slots:
+                self.get_outputs(slot)
+        self._exchange()
+        exit_initialization_mode()
+        for slot in slots:
+            self.get_outputs(slot)
+        self.check_finite()
 
     def run(self, t0, h, k_start, k_stop, observe, stride, manipulate, last=True):
         values = self.values
@@ -379,9 +410,11 @@ class Jacobi(Algorithm):
         self.k = k_stop
 
 
-def make_algorithm(name: str, wiring: Wiring, schedule: Schedule) -> Algorithm:
+def make_algorithm(name: str, wiring: Wiring, schedule: Schedule,
+                   connections: Sequence[Connection] = ()) -> Algorithm:
     if name == GAUSS_SEIDEL:
         return GaussSeidel(wiring, schedule)
     if name == JACOBI:
-        return Jacobi(wiring, schedule)
+        return Jacobi(wiring, schedule,
+                      sum(1 for c in connections if c.transformation == "linear"))
     raise ValueError(f"unknown algorithm {name!r}; choose one of {', '.join(ALGORITHMS)}")

@@ -297,10 +297,13 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
                 wiring.values[idx] = float(set_now.get(key, default if default is not None else 0.0))
             for name in order:
                 instances[name].enter_initialization_mode()
-            algorithm = make_algorithm(algorithm_name, wiring, schedule)
-            algorithm.initialize()
-            for name in order:
-                instances[name].exit_initialization_mode()
+            algorithm = make_algorithm(algorithm_name, wiring, schedule, connections)
+
+            def exit_initialization_mode() -> None:
+                for name in order:
+                    instances[name].exit_initialization_mode()
+
+            algorithm.initialize(exit_initialization_mode)
 
             def target(change: Change):
                 """The instance and variable a change sets; refuses what may not change."""
