@@ -45,7 +45,8 @@ def _delay(text: str):
 
 
 def _log_to_stderr(record) -> None:
-    if record.status >= 1:
+    """FMU warnings as they come (errors end the run and are reported once)."""
+    if record.status == 1:
         print(f"quadload: {record}", file=sys.stderr)
 
 

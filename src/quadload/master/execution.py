@@ -356,7 +356,8 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
         except FMUCallError as exc:
             steps_done = getattr(algorithm, "k", 0) if algorithm else 0
             t = start + steps_done * step
-            error = SimulationError(f"{exc.instance.name}: {exc} at t = {t:.6g} s")
+            when = f"at t = {t:.6g} s" if observing else "during initialisation"
+            error = SimulationError(f"{exc.instance.name}: {exc} {when}")
         except NonFiniteOutput as exc:
             steps_done = getattr(algorithm, "k", 0) if algorithm else 0
             t = start + steps_done * step

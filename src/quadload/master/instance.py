@@ -10,6 +10,8 @@ reason.
 from __future__ import annotations
 
 import ctypes
+import re
+import weakref
 from dataclasses import dataclass
 from pathlib import Path
 from typing import List, Optional, Sequence, Tuple
@@ -38,6 +40,25 @@ class LogRecord:
         return f"{self.instance}: {STATUS[self.status].lower()}: {self.message}"
 
 
+#: FMPy's native logging proxy keeps one Python logger for the whole process
+#: (the last one registered), so every instance uses the same function, which
+#: hands each message to the instance named in it.
+_BY_NAME: "weakref.WeakValueDictionary[str, FMUInstance]" = weakref.WeakValueDictionary()
+
+
+def _dispatch(env, instance_name, status, category, message):
+    name = (instance_name or b"").decode("utf-8", "replace")
+    instance = _BY_NAME.get(name)
+    if instance is not None:
+        instance._on_log(status, category, message)
+
+
+_LOGGER = fmi2CallbackLoggerTYPE(_dispatch)
+
+#: "ValueError: l must be > 0" -> "l must be > 0" (the guard logs exceptions so)
+_EXCEPTION_NAME = re.compile(r"^[A-Z][A-Za-z]*: ")
+
+
 class FMUCallError(Exception):
     """An FMI call returned Discard, Error or Fatal."""
 
@@ -64,8 +85,9 @@ class FMUInstance:
         self.fmu = FMU2Slave(guid=model_description.guid, unzipDirectory=str(unzip_dir),
                              modelIdentifier=model_description.coSimulation.modelIdentifier,
                              instanceName=name)
+        _BY_NAME[name] = self
         callbacks = fmi2CallbackFunctions()
-        callbacks.logger = fmi2CallbackLoggerTYPE(self._on_log)
+        callbacks.logger = _LOGGER
         callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
         callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         if addLoggerProxy is not None:
@@ -84,7 +106,7 @@ class FMUInstance:
         self.do_step_fn = dll.fmi2DoStep
 
     # -- logging ---------------------------------------------------------------
-    def _on_log(self, env, instance_name, status, category, message):
+    def _on_log(self, status, category, message):
         record = LogRecord(self.name, status, (category or b"").decode("utf-8", "replace"),
                            (message or b"").decode("utf-8", "replace"))
         self.records.append(record)
@@ -95,7 +117,7 @@ class FMUInstance:
         """The last Warning-or-worse message the FMU logged, if any."""
         for record in reversed(self.records):
             if record.status >= WARNING:
-                return record.message
+                return _EXCEPTION_NAME.sub("", record.message.strip().splitlines()[-1])
         return None
 
     # -- life cycle ------------------------------------------------------------
