@@ -277,6 +277,43 @@ def test_smc_uncertainty_perturbs_only_the_plant(archives, set_name, plant, kiz)
             assert 0 < kiz < 4.0 * 4.0        # Routh-Hurwitz with kpz = kdz = 4
 
 
+@pytest.mark.parametrize("name", sorted(SCENARIOS))
+def test_shipped_scenarios_follow_the_layout_libcosim_and_ecos_accept(name):
+    """/work/notes/interop.md: what both engines read the same way."""
+    from lxml import etree
+    src = SSP_DIR / name
+    tree = etree.parse(str(src / "SystemStructure.ssd"))
+    top = tree.getroot()
+    assert top.get("version") == "1.0"
+    for el in top.iter():
+        if isinstance(el.tag, str) and el is not top:
+            assert el.nsmap == top.nsmap, el.tag       # namespaces declared on the root only
+    q = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+         "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon",
+         "osp": "http://opensimulationplatform.com/SSP/OSPAnnotations"}
+    assert not tree.xpath("//ssd:System//ssd:System", namespaces=q)
+    assert not tree.xpath("/*/ssd:System/ssd:ParameterBindings", namespaces=q)
+    for conn in tree.xpath("//ssd:Connector", namespaces=q):
+        assert len(conn) == 1 and etree.QName(conn[0]).localname in ("Real", "Integer", "Boolean")
+    for lt in tree.xpath("//ssc:LinearTransformation", namespaces=q):
+        assert lt.get("factor") is not None and lt.get("offset") is not None
+    for comp in tree.xpath("//ssd:Component", namespaces=q):
+        bindings = comp.xpath("ssd:ParameterBindings/ssd:ParameterBinding", namespaces=q)
+        assert len(bindings) <= 1
+        for b in bindings:
+            assert b.get("prefix") is None
+            ssv_root = etree.parse(str(src / b.get("source"))).getroot()
+            assert ssv_root.get("name") == "default"
+            assert all("." not in p.get("name") for p in ssv_root.iter("{*}Parameter"))
+    steps = tree.xpath("//ssd:DefaultExperiment//osp:FixedStepAlgorithm/@baseStepSize",
+                       namespaces=q)
+    assert steps == ["0.001"]
+    # selectable sets use hierarchical names
+    system = read_system_structure(src, require_sources=False)
+    for pset in system.parameter_sets.values():
+        assert all("." in n for n in pset.values)
+
+
 def test_unknown_parameter_set_lists_the_available_ones(archives):
     message = error(ParameterError, archives["smc_step"], r"no parameter set 'l3'",
                     parameter_set="l3")
@@ -371,6 +408,36 @@ def test_bad_experiment_annotation(tmp_path, attrs, match):
 </ssd:DefaultExperiment>"""))
     message = error(SSPError, root, match)
     assert f"SystemStructure.ssd:{line_of(root, '<ql:Experiment')}: ql:Experiment" in message
+
+
+OSP = ('<ssc:Annotation type="com.opensimulationplatform"><osp:Algorithm '
+       'xmlns:osp="http://opensimulationplatform.com/SSP/OSPAnnotations">'
+       '<osp:FixedStepAlgorithm baseStepSize="{}"/></osp:Algorithm></ssc:Annotation>')
+
+
+@pytest.mark.parametrize("ql_step, osp_step, expected", [(None, "0.002", 0.002),
+                                                         ("0.002", "0.002", 0.002),
+                                                         ("0.002", None, 0.002)])
+def test_libcosim_step_size_annotation(tmp_path, ql_step, osp_step, expected):
+    anns = ""
+    if ql_step:
+        anns += f'<ssc:Annotation type="org.quadload"><ql:Experiment stepSize="{ql_step}"/></ssc:Annotation>'
+    if osp_step:
+        anns += OSP.format(osp_step)
+    root = make(tmp_path, ssd(f"<ssd:Elements>{TWO}</ssd:Elements>",
+                              f'<ssd:DefaultExperiment stopTime="1"><ssd:Annotations>{anns}'
+                              f'</ssd:Annotations></ssd:DefaultExperiment>'))
+    assert read_system_structure(root).experiment.step_size == expected
+
+
+def test_libcosim_step_size_must_agree(tmp_path):
+    anns = ('<ssc:Annotation type="org.quadload"><ql:Experiment stepSize="0.001"/></ssc:Annotation>'
+            + OSP.format("0.01"))
+    root = make(tmp_path, ssd(f"<ssd:Elements>{TWO}</ssd:Elements>",
+                              f'<ssd:DefaultExperiment stopTime="1"><ssd:Annotations>{anns}'
+                              f'</ssd:Annotations></ssd:DefaultExperiment>'))
+    error(SSPError, root, r"osp:FixedStepAlgorithm: baseStepSize 0.01 disagrees with "
+                          r"ql:Experiment stepSize 0.001$")
 
 
 def test_stop_time_before_start_time(tmp_path):

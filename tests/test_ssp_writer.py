@@ -106,6 +106,20 @@ def test_round_trip_of_a_crafted_system_with_every_feature(tmp_path):
     assert again.connections[0].transformation == "unit"     # re-derived from the units
 
 
+def test_written_layout_is_the_interoperable_one(tmp_path):
+    from lxml import etree
+    system = read_system_structure(SSP_DIR / "zvdd_fx", require_sources=False)
+    write_system_structure(system, tmp_path / "out")
+    top = etree.parse(str(tmp_path / "out" / "SystemStructure.ssd")).getroot()
+    assert set(top.nsmap) == {"ssd", "ssc", "ssv", "osp", "ql"}
+    assert all(el.nsmap == top.nsmap for el in top.iter() if isinstance(el.tag, str))
+    assert top.xpath("//osp:FixedStepAlgorithm/@baseStepSize", namespaces=top.nsmap) == ["0.001"]
+    for lt in top.xpath("//ssc:LinearTransformation", namespaces=top.nsmap):
+        assert (lt.get("factor"), lt.get("offset")) == ("1.0", "0.0")
+    for ssv in (tmp_path / "out" / "resources").glob("*.ssv"):
+        assert etree.parse(str(ssv)).getroot().get("name") == "default"
+
+
 def test_parameter_set_named_like_a_component_is_refused(tmp_path):
     system = read_system_structure(SSP_DIR / "smc_step", require_sources=False)
     system.parameter_sets["plant"] = ParameterSet("plant", {"plant.l": ("Real", 3.0)})

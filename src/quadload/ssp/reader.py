@@ -22,9 +22,12 @@ schema does not say is checked here, each problem raised as one line
   parameter sets (named by file stem, parameter names ``component.variable``),
   applied on top with ``parameter_set=NAME``;
 * quadload's annotations (namespace ``urn:quadload:ssp:1``, annotation type
-  ``org.quadload``): ``<ql:Connection delayed="true"/>`` in an
-  ``ssd:Connection``, ``<ql:Experiment stepSize=".." algorithm=".."/>`` in
-  ``ssd:DefaultExperiment``.
+  ``org.quadload``, inside ``ssd:Annotations``): ``<ql:Connection
+  delayed="true"/>`` in an ``ssd:Connection``, ``<ql:Experiment stepSize=".."
+  algorithm=".."/>`` in ``ssd:DefaultExperiment``. libcosim's step size
+  (``osp:Algorithm/osp:FixedStepAlgorithm/@baseStepSize`` in an annotation of
+  type ``com.opensimulationplatform``) is used when quadload's is absent and
+  must agree with it when both are given.
 
 What needs the FMUs' model descriptions (causality, types, units of the FMU
 variables) is ``quadload.ssp.wiring``.
@@ -47,7 +50,7 @@ from ..errors import ParameterError, SSPError, WiringError
 from . import archive, schema
 from .model import (ANNOTATION_NAMESPACE, ANNOTATION_TYPE, Component, Connection, Connector,
                     Experiment, Location, ParameterSet, SystemStructure, Unit, Value)
-from .schema import SSC_NS, SSD_NS, SSV_NS, qname
+from .schema import OSP_ANNOTATION_TYPE, OSP_NS, SSC_NS, SSD_NS, SSV_NS, qname
 
 PathLike = Union[str, os.PathLike]
 
@@ -68,6 +71,7 @@ SSD = lambda local: _t(SSD_NS, local)        # noqa: E731
 SSC = lambda local: _t(SSC_NS, local)        # noqa: E731
 SSV = lambda local: _t(SSV_NS, local)        # noqa: E731
 QL = lambda local: _t(ANNOTATION_NAMESPACE, local)   # noqa: E731
+OSP = lambda local: _t(OSP_NS, local)        # noqa: E731
 
 
 # -- public API -------------------------------------------------------------------
@@ -317,7 +321,36 @@ def _experiment(top, state: _State) -> Experiment:
                 raise SSPError(f"algorithm {algorithm!r} is not one of {', '.join(ALGORITHMS)}",
                                awhere)
             experiment.algorithm = algorithm
+    osp_step = _osp_step_size(el, state)
+    if osp_step is not None:
+        value, owhere = osp_step
+        if experiment.step_size is None:
+            experiment.step_size = value
+        elif value != experiment.step_size:
+            raise SSPError(f"baseStepSize {value:g} disagrees with ql:Experiment stepSize "
+                           f"{experiment.step_size:g}", owhere)
     return experiment
+
+
+def _osp_step_size(el, state: _State):
+    """``(baseStepSize, where)`` of libcosim's fixed-step annotation, if any."""
+    annotations = el.find(SSD("Annotations"))
+    if annotations is None:
+        return None
+    for annotation in annotations.findall(SSC("Annotation")):
+        if annotation.get("type") != OSP_ANNOTATION_TYPE:
+            continue
+        fixed = annotation.find(f"{OSP('Algorithm')}/{OSP('FixedStepAlgorithm')}")
+        if fixed is None:
+            continue
+        where = state.at(fixed, "osp:FixedStepAlgorithm")
+        step = _float(fixed, "baseStepSize", where)
+        if step is None:
+            continue
+        if step <= 0:
+            raise SSPError(f"baseStepSize {step:g} is not positive", where)
+        return step, where
+    return None
 
 
 def _connectors(element, prefix_name: str, state: _State) -> Dict[str, Connector]:

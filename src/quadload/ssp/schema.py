@@ -25,10 +25,13 @@ SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
 SSV_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterValues"
 SSM_NS = "http://ssp-standard.org/SSP1/SystemStructureParameterMapping"
 SSB_NS = "http://ssp-standard.org/SSP1/SystemStructureSignalDictionary"
+#: libcosim's annotations (``ssc:Annotation type="com.opensimulationplatform"``)
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+OSP_ANNOTATION_TYPE = "com.opensimulationplatform"
 
 #: prefix -> namespace, for XPath and for writing
 NAMESPACES: Dict[str, str] = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "ssm": SSM_NS,
-                              "ssb": SSB_NS, "ql": ANNOTATION_NAMESPACE}
+                              "ssb": SSB_NS, "osp": OSP_NS, "ql": ANNOTATION_NAMESPACE}
 _PREFIXES = {ns: prefix for prefix, ns in NAMESPACES.items()}
 
 #: what each kind of file is validated against (file names in fmpy/ssp/schema)

@@ -2,10 +2,18 @@
 
 * ``write_system_structure(system, dest)`` writes ``dest/SystemStructure.ssd``
   with one flat ``ssd:System`` (nested systems were flattened by the reader;
-  components keep their dotted names), each component's start values as a
-  component-level ``ssd:ParameterBinding`` to ``resources/<component>.ssv``,
-  and every selectable parameter set as ``resources/<name>.ssv``.
-  Reading the result gives an equal ``SystemStructure``.
+  components keep their dotted names), each component's start values as one
+  component-level ``ssd:ParameterBinding`` to ``resources/<component>.ssv``
+  (bare variable names, no prefix, every such set named ``default``), and
+  every selectable parameter set as ``resources/<name>.ssv``. Reading the
+  result gives an equal ``SystemStructure``.
+
+  The layout is the one libcosim and Ecos both accept (/work/notes/interop.md):
+  version 1.0, every namespace declared on the root element only, typed
+  connectors, no system-level bindings or nested systems, both ``factor`` and
+  ``offset`` on every ``ssc:LinearTransformation``, and the step size also as
+  libcosim's ``osp:FixedStepAlgorithm`` annotation (Ecos users run
+  ``ecos simulate --parameterSet default``).
 * ``pack_archive(source_dir, fmu_dir, out)`` packs a scenario source
   (``ssp/<name>/``: SSD and ``.ssv`` files) with the FMUs its SSD references
   (taken from ``fmu_dir`` by file name) into an ``.ssp`` that FMPy, libcosim
@@ -26,7 +34,7 @@ from lxml import etree
 
 from ..errors import SSPError
 from .model import ANNOTATION_NAMESPACE, ANNOTATION_TYPE, ParameterSet, SystemStructure, Value
-from .schema import SSC_NS, SSD_NS, SSV_NS
+from .schema import OSP_ANNOTATION_TYPE, OSP_NS, SSC_NS, SSD_NS, SSV_NS
 
 PathLike = Union[str, os.PathLike]
 
@@ -38,7 +46,11 @@ DIGEST_PREFIX = b"quadload-ssp sha256="
 #: files of a scenario source that are not packed
 _SKIP_SUFFIXES = (".ssp", ".pyc", "~", ".swp", ".part")
 
-_SSD_NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ql": ANNOTATION_NAMESPACE}
+#: name of the parameter set of every component-level binding
+BINDING_SET_NAME = "default"
+
+_SSD_NSMAP = {"ssd": SSD_NS, "ssc": SSC_NS, "ssv": SSV_NS, "osp": OSP_NS,
+              "ql": ANNOTATION_NAMESPACE}
 _SSV_NSMAP = {"ssv": SSV_NS}
 
 
@@ -147,6 +159,11 @@ def system_structure_xml(system: SystemStructure,
         _e(ann, ANNOTATION_NAMESPACE, "Experiment",
            stepSize=None if exp.step_size is None else format_value(float(exp.step_size)),
            algorithm=exp.algorithm)
+        if exp.step_size is not None:
+            ann = _e(anns, SSC_NS, "Annotation", type=OSP_ANNOTATION_TYPE)
+            algorithm = _e(ann, OSP_NS, "Algorithm")
+            _e(algorithm, OSP_NS, "FixedStepAlgorithm",
+               baseStepSize=format_value(float(exp.step_size)))
     return _bytes(root)
 
 
@@ -172,7 +189,7 @@ def write_system_structure(system: SystemStructure, dest: PathLike) -> Path:
         if comp.parameters:
             rel = f"resources/{comp.name}.ssv"
             bindings[comp.name] = rel
-            files[rel] = parameter_set_xml(comp.name, comp.parameters)
+            files[rel] = parameter_set_xml(BINDING_SET_NAME, comp.parameters)
     for pset in system.parameter_sets.values():
         rel = f"resources/{pset.name}.ssv"
         if rel in files:
