@@ -5,7 +5,6 @@ file, line and element."""
 from __future__ import annotations
 
 import re
-import shutil
 import zipfile
 from pathlib import Path
 

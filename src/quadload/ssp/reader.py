@@ -44,7 +44,6 @@ from pathlib import Path, PurePosixPath
 from typing import Dict, Iterator, List, Optional, Sequence, Tuple, Union
 from urllib.parse import unquote, urlparse
 
-from lxml import etree
 
 from ..errors import ParameterError, SSPError, WiringError
 from . import archive, schema

@@ -20,10 +20,10 @@ from __future__ import annotations
 
 import zipfile
 from pathlib import Path
-from typing import Dict, List, Mapping, Optional, Tuple
+from typing import Dict, List, Mapping, Optional
 
 from ..errors import ParameterError, QuadloadError, SSPError, WiringError
-from .model import Component, Connection, Location, SystemStructure
+from .model import Connection, SystemStructure
 from .reader import resolve_parameter_name
 
 #: SSD connector kind -> FMI 2.0 causality it must have

@@ -33,7 +33,7 @@ from typing import Dict, Iterable, List, Optional, Tuple, Union
 from lxml import etree
 
 from ..errors import SSPError
-from .model import ANNOTATION_NAMESPACE, ANNOTATION_TYPE, ParameterSet, SystemStructure, Value
+from .model import ANNOTATION_NAMESPACE, ANNOTATION_TYPE, SystemStructure, Value
 from .schema import OSP_ANNOTATION_TYPE, OSP_NS, SSC_NS, SSD_NS, SSV_NS
 
 PathLike = Union[str, os.PathLike]
