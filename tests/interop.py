@@ -1,0 +1,277 @@
+"""Running our archives and FMUs in third-party co-simulation engines, for the
+interoperability tests (issue 4; background in /work/notes/interop.md).
+
+* libcosim (``libcosimpy``): ``libcosim_run(execution, variables, stop)``
+  observes ``component.variable`` time series; times are integer nanoseconds.
+* Ecos (``ecospy``): ``ecos_cli(ssp, h, stop)`` runs the ``ecos`` command-line
+  tool as a subprocess and parses its CSV by column name;
+  ``ecos_in_process(ssp, h, steps)`` reads full-precision values through
+  ``ecospy.EcosSimulation``.
+* ``quadload_jacobi(ssp, stop, h)``: our master in Jacobi mode.
+
+Each engine function raises ``EngineUnavailable`` (the tests skip with its
+message) when the engine cannot be imported or started.
+"""
+from __future__ import annotations
+
+import ctypes
+import os
+import shutil
+import subprocess
+import tempfile
+from pathlib import Path
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+#: the scenarios issue 4 names, and all shipped ones
+COMPARED = ("smc_step", "pflc_step", "zvdd_step")
+SHIPPED = ("smc_step", "pflc_step", "zvdd_step", "zvdd_fx", "smc_tracking", "smc_uncertainty")
+#: compared trajectories
+COMPARED_VARIABLES = ("plant.x", "plant.z", "plant.alpha")
+#: ecos_cli's parameter set: the name of every component-level binding set we write
+ECOS_PARAMETER_SET = "default"
+
+H = 1e-3
+H_NS = 1_000_000
+
+
+class EngineUnavailable(RuntimeError):
+    """The engine is not installed or cannot run here."""
+
+
+# -- libcosim ---------------------------------------------------------------------
+
+def libcosim():
+    """The libcosimpy modules, or ``EngineUnavailable``."""
+    try:
+        from libcosimpy import CosimExecution, CosimObserver, CosimSlave  # noqa: F401
+        from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    except Exception as exc:  # ImportError, or the bundled libcosimc failing to load
+        raise EngineUnavailable(f"libcosimpy is not importable: {exc}") from None
+    log_output_level(CosimLogLevel.WARNING)
+    import libcosimpy
+    return libcosimpy
+
+
+def libcosim_last_error() -> str:
+    from libcosimpy._internal import libcosimc
+    f = libcosimc().cosim_last_error_message
+    f.restype = ctypes.c_char_p
+    message = f()
+    return message.decode(errors="replace") if message else ""
+
+
+def libcosim_variables(execution, index: int) -> Dict[str, int]:
+    """``{variable name: value reference}`` of slave ``index``."""
+    return {v.name.decode(): v.reference for v in execution.slave_variables(index)}
+
+
+def libcosim_slaves(execution) -> Dict[str, int]:
+    """``{instance name: slave index}`` (libcosim's order is its own)."""
+    return {s.name.decode(): s.index for s in execution.slave_infos()}
+
+
+def _real_samples(observer, slave: int, vr: int, n: int) -> Tuple[np.ndarray, np.ndarray]:
+    """``(times in ns, values)`` of a time-series observer from step 0.
+    (libcosimpy's ``time_series_real_samples`` drops the last sample.)"""
+    from libcosimpy._internal import libcosimc, wrap_function
+    from libcosimpy.CosimObserver import CosimObserver
+    f = wrap_function(
+        lib=libcosimc(), funcname="cosim_observer_slave_get_real_samples",
+        argtypes=[ctypes.POINTER(CosimObserver), ctypes.c_int, ctypes.c_uint32, ctypes.c_int64,
+                  ctypes.c_size_t, ctypes.POINTER(ctypes.c_double),
+                  ctypes.POINTER(ctypes.c_int64), ctypes.POINTER(ctypes.c_int64)],
+        restype=ctypes.c_int64)
+    values, steps, times = (ctypes.c_double * n)(), (ctypes.c_int64 * n)(), (ctypes.c_int64 * n)()
+    got = f(observer.ptr(), slave, vr, 0, n, values, steps, times)
+    if got < 0:
+        raise RuntimeError(f"libcosim: no samples ({libcosim_last_error()})")
+    return np.array(times[:got], dtype=np.int64), np.array(values[:got])
+
+
+def libcosim_run(execution, variables: Iterable[str], stop: float,
+                 h_ns: int = H_NS) -> Dict[str, np.ndarray]:
+    """Run ``execution`` from 0 to ``stop`` s observing ``component.variable``
+    of every name; returns ``{"time": s, name: values}`` (sample k at k*h)."""
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimObserver import CosimObserver
+    slaves = libcosim_slaves(execution)
+    n = int(round(stop * 1e9 / h_ns)) + 1
+    observer = CosimObserver.create_time_series(buffer_size=n + 10)
+    execution.add_observer(observer)
+    wanted = []
+    for name in variables:
+        comp, var = name.split(".", 1)
+        vr = libcosim_variables(execution, slaves[comp])[var]
+        observer.start_time_series(slaves[comp], vr, CosimVariableType.REAL)
+        wanted.append((name, slaves[comp], vr))
+    if not execution.simulate_until(target_time=int(round(stop * 1e9))):
+        raise RuntimeError(f"libcosim: simulate_until failed: {libcosim_last_error()}")
+    out: Dict[str, np.ndarray] = {}
+    for name, slave, vr in wanted:
+        times, values = _real_samples(observer, slave, vr, n + 5)
+        out.setdefault("time", times / 1e9)
+        out[name] = values
+    return out
+
+
+def libcosim_from_system(system, h_ns: int = H_NS):
+    """The same system built through libcosimpy's API from the bare FMUs: one
+    local slave per component, ``connect_real_variables`` per connection,
+    ``real_initial_value`` per bound value (inputs such as ``x_ref`` too)."""
+    libcosim()
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimSlave import CosimLocalSlave
+    execution = CosimExecution.from_step_size(step_size=h_ns)
+    index: Dict[str, int] = {}
+    refs: Dict[str, Dict[str, int]] = {}
+    for name, comp in system.components.items():
+        index[name] = execution.add_local_slave(
+            CosimLocalSlave(fmu_path=str(comp.source), instance_name=name))
+        refs[name] = libcosim_variables(execution, index[name])
+    for c in system.connections:
+        if c.factor != 1.0 or c.offset != 0.0:
+            raise NotImplementedError("linear transformations need libcosim functions")
+        status = execution.connect_real_variables(
+            index[c.start_component], refs[c.start_component][c.start_connector],
+            index[c.end_component], refs[c.end_component][c.end_connector])
+        if status != 0:
+            raise RuntimeError(f"libcosim: cannot connect {c}: {libcosim_last_error()}")
+    for name, comp in system.components.items():
+        for var, (type_, value) in comp.parameters.items():
+            if type_ != "Real":
+                raise NotImplementedError(f"{type_} start values")
+            if not execution.real_initial_value(index[name], refs[name][var], float(value)):
+                raise RuntimeError(f"libcosim: cannot set {name}.{var}: {libcosim_last_error()}")
+    return execution
+
+
+def libcosim_from_ssp(ssp: Path, step_ns: Optional[int] = None):
+    libcosim()
+    from libcosimpy.CosimExecution import CosimExecution
+    try:
+        if step_ns is None:
+            return CosimExecution.from_ssp_file(str(ssp))
+        return CosimExecution.from_ssp_file(str(ssp), step_size=step_ns)
+    except AssertionError:
+        raise RuntimeError(f"libcosim cannot load {ssp}: {libcosim_last_error()}") from None
+
+
+# -- Ecos -------------------------------------------------------------------------
+
+LOADER = "/lib64/ld-linux-x86-64.so.2"
+
+
+def ecos_binary() -> Path:
+    """The ``ecos`` executable of the ecospy wheel (shipped without exec bit:
+    it is run through the dynamic loader), or ``EngineUnavailable``."""
+    try:
+        import ecospy
+    except Exception as exc:
+        raise EngineUnavailable(f"ecospy is not importable: {exc}") from None
+    binary = Path(ecospy.__file__).parent / "binaries" / "ecos"
+    if not binary.is_file():
+        raise EngineUnavailable(f"ecospy has no ecos binary at {binary}")
+    if not Path(LOADER).exists():
+        raise EngineUnavailable(f"no {LOADER} to run {binary}")
+    probe = subprocess.run([LOADER, str(binary), "--version"], capture_output=True, text=True)
+    if probe.returncode != 0:
+        raise EngineUnavailable(f"ecos does not start (is libtbb12 installed?): "
+                                f"{(probe.stderr or probe.stdout).strip()[:300]}")
+    return binary
+
+
+def ecos_command(ssp: Path, h: float, stop: float,
+                 parameter_set: Optional[str] = ECOS_PARAMETER_SET) -> List[str]:
+    """``ecos simulate`` for ``round(stop/h)`` steps: ecos steps while
+    ``t + h <= stopTime`` with an accumulated ``t``, so it is given half a
+    step more."""
+    cmd = [LOADER, str(ecos_binary()), "simulate", "--path", str(Path(ssp).resolve()),
+           "--stepSize", repr(h), "--stopTime", repr(stop + h / 2)]
+    if parameter_set:
+        cmd += ["--parameterSet", parameter_set]
+    return cmd
+
+
+def read_ecos_csv(path: Path) -> Dict[str, np.ndarray]:
+    """``{"iterations", "time", "component.variable": column}`` of an ecos CSV
+    (header ``iterations, time, comp::var[REAL], ...`` in hash order)."""
+    with open(path) as f:
+        header = f.readline()
+    names = [c.strip().split("[")[0].replace("::", ".") for c in header.split(",")]
+    data = np.loadtxt(path, delimiter=",", skiprows=1, ndmin=2)
+    return dict(zip(names, data.T))
+
+
+def ecos_cli(ssp: Path, h: float, stop: float,
+             parameter_set: Optional[str] = ECOS_PARAMETER_SET) -> Dict[str, np.ndarray]:
+    """Run ``ecos simulate`` in a private directory (its CSV goes to the
+    current directory, its extracted FMUs to ``$TMPDIR``, neither is cleaned
+    up by ecos) and return the parsed CSV."""
+    cmd = ecos_command(ssp, h, stop, parameter_set)
+    work = Path(tempfile.mkdtemp(prefix="quadload-ecos-"))
+    try:
+        env = {k: v for k, v in os.environ.items() if k != "LD_PRELOAD"}
+        env["TMPDIR"] = str(work)
+        run = subprocess.run(cmd, cwd=work, env=env, capture_output=True, text=True, timeout=600)
+        csv = work / f"{Path(ssp).stem}.csv"
+        if run.returncode != 0 or not csv.is_file():
+            raise RuntimeError(f"ecos failed (rc {run.returncode}): {' '.join(cmd)}\n"
+                               f"{run.stdout[-2000:]}\n{run.stderr[-2000:]}")
+        return read_ecos_csv(csv)
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+
+
+def ecos_in_process(ssp: Path, h: float, steps: int, variables: Sequence[str],
+                    parameter_set: Optional[str] = ECOS_PARAMETER_SET) -> Dict[str, np.ndarray]:
+    """Full-precision values through ``ecospy.EcosSimulation``: row 0 after
+    initialisation, then one row after each of ``steps`` steps (the CSV's rows)."""
+    try:
+        from ecospy import EcosSimulation
+    except Exception as exc:
+        raise EngineUnavailable(f"ecospy is not importable: {exc}") from None
+    ecos_binary()                 # libtbb etc. (libecosc.so needs the same libraries)
+    names = [v.replace(".", "::", 1) for v in variables]
+    rows = []
+    work = tempfile.mkdtemp(prefix="quadload-ecospy-")
+    old = os.environ.get("TMPDIR")
+    os.environ["TMPDIR"] = work       # ecos extracts the archive and FMUs there
+    tempfile.tempdir = None
+    try:
+        with EcosSimulation(ssp_path=str(ssp), step_size=h) as sim:
+            sim.init(parameter_set=parameter_set) if parameter_set else sim.init()
+            rows.append([sim.get_real(n) for n in names])
+            for _ in range(steps):
+                sim.step()
+                rows.append([sim.get_real(n) for n in names])
+            sim.terminate()
+    finally:
+        if old is None:
+            os.environ.pop("TMPDIR", None)
+        else:
+            os.environ["TMPDIR"] = old
+        tempfile.tempdir = None
+        shutil.rmtree(work, ignore_errors=True)
+    data = np.array(rows)
+    out = {"time": np.arange(steps + 1) * h}
+    out.update({v: data[:, i] for i, v in enumerate(variables)})
+    return out
+
+
+# -- ours -------------------------------------------------------------------------
+
+def quadload_run(ssp: Path, stop: float, h: float = H, algorithm: str = "jacobi",
+                 record: Optional[Sequence[str]] = None) -> Dict[str, np.ndarray]:
+    from quadload.master import simulate
+    run = simulate(ssp, algorithm=algorithm, stop_time=stop, step_size=h,
+                   record=list(record) if record is not None else None)
+    assert run.complete, run.error
+    result = run.result
+    return {name: np.asarray(result[name]) for name in result.dtype.names}
+
+
+def max_abs_diff(a: np.ndarray, b: np.ndarray) -> float:
+    assert len(a) == len(b), (len(a), len(b))
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))

@@ -1,0 +1,79 @@
+"""Our archives and FMUs in libcosim (Open Simulation Platform, through
+libcosimpy), compared with quadload's Jacobi mode (issue 4).
+
+libcosim's fixed-step algorithm is Jacobi: every FMU steps with the outputs
+the others had at the end of the previous step (every connection is delayed by
+one step, so the fz <-> fx loop needs no annotation), after initial values
+were propagated in initialisation mode. quadload's ``--algorithm jacobi``
+does the same calls in the same order; the only difference is time: libcosim
+counts integer nanoseconds (t_k = k*h_ns/1e9, h_k = t_{k+1} - t_k, which
+varies by an ulp), we use t_k = t_0 + k*h. That is worth ~1e-15 here; the
+tolerance is the issue's 1e-6.
+"""
+from __future__ import annotations
+
+import pytest
+
+import interop as I
+from quadload import scenarios
+from quadload.master import RunOptions, run_system
+from systems import smc_loop
+
+STOP = 2.0
+TOL = 1e-6
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _libcosim():
+    try:
+        I.libcosim()
+    except I.EngineUnavailable as exc:
+        pytest.skip(str(exc))
+
+
+def _compare(lc, ours):
+    assert len(lc["time"]) == len(ours["time"]) == int(round(STOP / I.H)) + 1
+    assert I.max_abs_diff(lc["time"], ours["time"]) < 1e-12
+    diffs = {v: I.max_abs_diff(lc[v], ours[v]) for v in I.COMPARED_VARIABLES}
+    assert all(d <= TOL for d in diffs.values()), diffs
+    return diffs
+
+
+@pytest.mark.parametrize("name", I.SHIPPED)
+def test_archive_runs_unchanged_in_libcosim(name):
+    """``from_ssp_file`` without a step size: libcosim takes it from the
+    archive's osp:FixedStepAlgorithm annotation (without one it crashes)."""
+    ssp = scenarios.resolve(name)
+    lc = I.libcosim_run(I.libcosim_from_ssp(ssp), I.COMPARED_VARIABLES, STOP)
+    ours = I.quadload_run(ssp, STOP, I.H, "jacobi", record=I.COMPARED_VARIABLES)
+    _compare(lc, ours)
+    # the closed loop really moved (a comparison of two resting systems proves nothing)
+    assert max(abs(v) for v in lc["plant.x"]) > 0.05
+
+
+def test_archive_with_explicit_step_size():
+    ssp = scenarios.resolve("smc_step")
+    lc = I.libcosim_run(I.libcosim_from_ssp(ssp, step_ns=I.H_NS), I.COMPARED_VARIABLES, STOP)
+    ours = I.quadload_run(ssp, STOP, I.H, "jacobi", record=I.COMPARED_VARIABLES)
+    _compare(lc, ours)
+
+
+def test_smc_loop_from_bare_fmus(fmu_paths):
+    """The smc loop assembled through libcosimpy's API (slaves, connections,
+    initial values) from fmus/*.fmu, no SSP involved."""
+    system = smc_loop(fmu_paths, stop_time=STOP, step=I.H)
+    lc = I.libcosim_run(I.libcosim_from_system(system), I.COMPARED_VARIABLES, STOP)
+    run = run_system(system, RunOptions(algorithm="jacobi", record=list(I.COMPARED_VARIABLES)))
+    assert run.complete, run.error
+    ours = {n: run.result[n] for n in run.result.dtype.names}
+    _compare(lc, ours)
+
+
+def test_bare_fmus_and_archive_agree(fmu_paths):
+    """The archive and the hand-built system are the same system to libcosim."""
+    system = smc_loop(fmu_paths, stop_time=STOP, step=I.H)
+    bare = I.libcosim_run(I.libcosim_from_system(system), I.COMPARED_VARIABLES, STOP)
+    archive = I.libcosim_run(I.libcosim_from_ssp(scenarios.resolve("smc_step")),
+                             I.COMPARED_VARIABLES, STOP)
+    for v in I.COMPARED_VARIABLES:
+        assert I.max_abs_diff(bare[v], archive[v]) <= 1e-12
