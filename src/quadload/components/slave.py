@@ -29,6 +29,13 @@ from pythonfmu.enums import Fmi2Causality, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real
 
 from .. import __version__
+# Every FMU embeds this package, and Python keeps the first copy it imports
+# for the whole process, while a host may delete that FMU's unpacked folder
+# once the FMU is freed (libcosim does). Importing every law here, with the
+# first FMU loaded, means a later FMU never has to find a module on disk in
+# a folder that is gone.
+from ..control import altitude, attitude, model, pd, pflc, reference, shaper, smc  # noqa: F401
+from ..physics import plant  # noqa: F401
 
 #: SI units used by quadload FMUs, as FMI 2 ``BaseUnit`` exponents.
 UNITS: Dict[str, Dict[str, int]] = {
