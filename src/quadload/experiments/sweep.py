@@ -1,0 +1,349 @@
+"""``quadload sweep SPEC``: a design study — many co-simulations — on Dask.
+
+    quadload sweep SPEC [--scheduler tcp://host:port] [--workers N]
+                        [--out FILE] [--report] [--no-progress]
+
+SPEC is a YAML or TOML file (``quadload.experiments.sweep_spec``). The
+points run on a ``dask.distributed`` ``LocalCluster`` with ``N`` worker
+processes of one thread each (default: one per core); ``--scheduler``
+connects to an existing cluster instead and changes nothing else;
+``--workers 0`` runs the points one after the other in this process
+(no Dask). One task is one co-simulation in a worker process (pythonfmu FMUs
+are not thread-safe: one FMU set per process). The workers must be able to
+import the same quadload (``pip install quadload[sweep]``, or the source
+checkout, on every worker machine); the scenario archives are sent to them,
+so they need no shared file system.
+
+Results: one row per point (``quadload.experiments.sweep_results``), written
+atomically every few seconds and at the end (also on Ctrl-C), so running the
+same command again skips the points already done. A failing point (a
+singular SMC, a slack cable) is recorded with its error and the sweep goes
+on. ``--report`` draws heat maps over (l, m) and the k_lambda trade-off
+(``quadload.experiments.sweep_plots``).
+"""
+from __future__ import annotations
+
+import hashlib
+import logging
+import math
+import os
+import sys
+import time
+from collections import Counter
+from contextlib import ExitStack
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tuple
+
+from ..errors import QuadloadError
+from .sweep_results import Results
+from .sweep_spec import Point, SpecError, SweepSpec, check_output, load_spec
+from .sweep_task import CRASHED, DONE, ERROR, FAILED, OK, run_point, worker_info
+
+#: Rewrite the results file at most this often while a sweep runs [s].
+FLUSH_INTERVAL = 10.0
+
+
+@dataclass
+class Archive:
+    """A controller's scenario as the workers get it."""
+
+    path: Path
+    digest: str
+    data: bytes = field(repr=False)
+
+
+@dataclass
+class SweepOutcome:
+    path: Path
+    total: int
+    skipped: int                     # done in an earlier run
+    counts: Dict[str, int]           # status -> points (all rows, this run and earlier)
+    elapsed: float
+    results: Results
+    workers: int = 0
+
+
+# -- preparation (in the client) ------------------------------------------------------
+
+def _assignment_sources(spec: SweepSpec, controller: str) -> Dict[str, str]:
+    """``component.variable`` -> the spec key that assigns it."""
+    c = spec.controllers[controller]
+    out = {k: f"controllers.{controller}.set.{k}" for k, _ in c.fixed}
+    for name in spec.variables:
+        out.update({t: f"targets.{name}" for t in spec.targets[name][controller]})
+    out.update({k: f"controllers.{controller}.derived.{k}" for k, _ in c.derived})
+    return out
+
+
+def prepare(spec: SweepSpec, points: Sequence[Point]) -> Dict[str, Archive]:
+    """Build/resolve each controller's archive and check every start value and
+    the run settings against its FMUs, so that a typo fails before any work."""
+    from ..master.execution import RunOptions, _convert, _experiment, load_model_descriptions
+    from ..scenarios import resolve
+    from ..ssp.reader import read_system_structure
+
+    archives: Dict[str, Archive] = {}
+    by_controller: Dict[str, List[Point]] = {}
+    for p in points:
+        by_controller.setdefault(p.controller, []).append(p)
+    for name, c in spec.controllers.items():
+        key = f"controllers.{name}"
+        try:
+            path = resolve(c.scenario)
+        except QuadloadError as exc:
+            raise SpecError(f"scenario {c.scenario!r}: {exc}", spec.where(f"{key}.scenario")) from None
+        if path.is_dir():
+            raise SpecError(f"scenario {c.scenario!r} is a directory: a sweep needs an .ssp archive "
+                            "(or a shipped scenario name) to send to its workers", spec.where(f"{key}.scenario"))
+        data = path.read_bytes()
+        archives[name] = Archive(path=path, digest=hashlib.sha256(data).hexdigest(), data=data)
+        try:
+            system = read_system_structure(path, c.parameter_set)
+        except QuadloadError as exc:
+            k = f"{key}.parameter_set" if c.parameter_set and "parameter set" in str(exc) else f"{key}.scenario"
+            raise SpecError(str(exc), spec.where(k)) from None
+        with system:
+            try:
+                _experiment(system, RunOptions(stop_time=spec.stop_time, step_size=spec.step,
+                                               algorithm=spec.algorithm))
+            except QuadloadError as exc:
+                raise SpecError(f"{c.scenario}: {exc.reason}", spec.where("step" if "step" in exc.reason
+                                                                           else "stop_time")) from None
+            mds = load_model_descriptions(system)
+            driven = {conn.end: conn.start for conn in system.connections}
+            sources = _assignment_sources(spec, name)
+            variables = {}
+            for target, where_key in sources.items():
+                comp, _, var = target.rpartition(".")
+                where = spec.where(where_key)
+                if comp not in system.components:
+                    raise SpecError(f"controller {name} ({c.scenario}) has no component {comp!r} "
+                                    f"(components: {', '.join(system.components)})", where)
+                mv = {v.name: v for v in mds[comp].modelVariables}.get(var)
+                if mv is None:
+                    raise SpecError(f"component {comp!r} of {name} ({mds[comp].modelName}) has no "
+                                    f"variable {var!r}", where)
+                if mv.causality not in ("parameter", "input") and mv.initial not in ("exact", "approx"):
+                    raise SpecError(f"{target} of {name} is an {mv.causality} and cannot be set", where)
+                if target in driven:
+                    raise SpecError(f"{target} of {name} is driven by {driven[target]}: its start "
+                                    "value would have no effect", where)
+                variables[target] = (mv, where)
+            for p in by_controller.get(name, ()):
+                for target, value in p.assignments:
+                    mv, where = variables[target]
+                    try:
+                        _convert(value, mv, where)
+                    except QuadloadError as exc:
+                        raise SpecError(exc.reason, where) from None
+    return archives
+
+
+def make_task(spec: SweepSpec, point: Point, archive: Archive) -> Dict[str, Any]:
+    return {"id": point.id, "digest": archive.digest,
+            "parameter_set": spec.controllers[point.controller].parameter_set,
+            "assignments": [list(a) for a in point.assignments],
+            "stop_time": spec.stop_time, "step": spec.step, "algorithm": spec.algorithm,
+            "metrics": list(spec.metrics)}
+
+
+# -- executors ---------------------------------------------------------------------------
+
+Job = Tuple[Point, Dict[str, Any]]
+OnRow = Callable[[Point, Dict[str, Any]], None]
+
+
+def _crashed(point: Point, exc: BaseException) -> Dict[str, Any]:
+    text = str(exc).strip().splitlines()
+    return {"id": point.id, "status": CRASHED,
+            "error": f"{type(exc).__name__}: {text[0] if text else ''}".rstrip(": "),
+            "time_reached": None, "wall_time": None}
+
+
+def run_serial(jobs: Sequence[Job], archives: Dict[str, Archive], on_row: OnRow) -> None:
+    """Every point in this process, one after the other."""
+    paths = {a.digest: str(a.path) for a in archives.values()}
+    for point, task in jobs:
+        on_row(point, run_point(task, paths[task["digest"]]))
+
+
+def start_client(scheduler: Optional[str], workers: Optional[int], stack: ExitStack):
+    """A Dask client: on ``scheduler``, or on a new LocalCluster of ``workers``
+    single-threaded worker processes."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise QuadloadError("quadload sweep needs dask.distributed (pip install quadload[sweep])",
+                            "sweep") from None
+    if scheduler:
+        try:
+            client = stack.enter_context(Client(scheduler, timeout="20s"))
+        except (OSError, TimeoutError) as exc:
+            raise QuadloadError(f"cannot connect to the Dask scheduler: {exc}", scheduler) from None
+        try:
+            client.wait_for_workers(1, timeout=60)
+        except TimeoutError:
+            raise QuadloadError("the scheduler has no workers (waited 60 s)", scheduler) from None
+    else:
+        n = workers if workers is not None else (os.cpu_count() or 1)
+        cluster = stack.enter_context(LocalCluster(
+            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+            silence_logs=logging.ERROR))
+        client = stack.enter_context(Client(cluster))
+    return client
+
+
+def check_workers(client, where: str) -> int:
+    """Every worker imports the same quadload; returns the number of workers."""
+    import quadload
+    try:
+        infos = client.run(worker_info)
+    except Exception as exc:
+        raise QuadloadError(f"the workers cannot run quadload ({type(exc).__name__}: "
+                            f"{str(exc).splitlines()[0] if str(exc) else ''}); install it on every "
+                            "worker", where) from None
+    for address, info in infos.items():
+        if info["quadload"] != quadload.__version__:
+            raise QuadloadError(f"worker {address} runs quadload {info['quadload']}, this client "
+                                f"{quadload.__version__}", where)
+    return len(infos)
+
+
+def run_dask(client, jobs: Sequence[Job], archives: Dict[str, Archive], on_row: OnRow) -> None:
+    """Every point as a task on ``client``'s cluster; rows arrive as tasks finish."""
+    from distributed import as_completed
+    blobs = {}
+    for a in archives.values():
+        if a.digest not in blobs:
+            blobs[a.digest] = client.scatter(a.data, hash=False)
+    futures = {}
+    for point, task in jobs:
+        fut = client.submit(run_point, task, blobs[task["digest"]], key=f"quadload-sweep-{point.id}",
+                            pure=False)
+        futures[fut] = point
+    try:
+        for fut in as_completed(list(futures)):
+            point = futures.pop(fut)
+            if fut.status == "finished":
+                row = fut.result()
+            else:
+                row = _crashed(point, fut.exception())
+            fut.release()
+            on_row(point, row)
+    finally:
+        if futures:
+            client.cancel(list(futures))
+
+
+# -- the sweep ---------------------------------------------------------------------------
+
+def run_sweep(spec: SweepSpec, out: Optional[Path] = None, scheduler: Optional[str] = None,
+              workers: Optional[int] = None, progress: bool = True,
+              client=None) -> SweepOutcome:
+    """Run the points of ``spec`` not yet in ``out`` and return the outcome.
+
+    ``client``: an existing Dask client (then ``scheduler``/``workers`` are
+    ignored); ``workers=0``: in this process, without Dask."""
+    started = time.perf_counter()
+    out = Path(out) if out is not None else spec.output
+    check_output(out, "--out")
+    points = spec.points()
+    results = Results(out, spec, points)
+    pending = results.pending()
+    skipped = len(points) - len(pending)
+    n_workers = 0
+    if pending:
+        archives = prepare(spec, pending)
+        jobs = [(p, make_task(spec, p, archives[p.controller])) for p in pending]
+        bar = _progress_bar(len(points), skipped, spec.name, progress)
+        last_flush = [time.monotonic()]
+
+        def on_row(point: Point, outcome: Dict[str, Any]) -> None:
+            results.add(point, outcome)
+            if bar is not None:
+                bar.update(1)
+                if outcome["status"] != OK:
+                    bar.set_postfix_str(f"{_count(results, OK)} ok, "
+                                        f"{len(results.rows) - _count(results, OK)} not ok", refresh=False)
+            if time.monotonic() - last_flush[0] >= FLUSH_INTERVAL:
+                results.flush()
+                last_flush[0] = time.monotonic()
+
+        try:
+            if client is not None:
+                n_workers = check_workers(client, "sweep")
+                run_dask(client, jobs, archives, on_row)
+            elif workers == 0 and not scheduler:
+                run_serial(jobs, archives, on_row)
+            else:
+                with ExitStack() as stack:
+                    c = start_client(scheduler, workers, stack)
+                    n_workers = check_workers(c, scheduler or "LocalCluster")
+                    run_dask(c, jobs, archives, on_row)
+        finally:
+            if bar is not None:
+                bar.close()
+            results.flush()
+    elif not out.exists():
+        results.dirty = True
+        results.flush()
+    counts = Counter(r["status"] for r in results.rows.values())
+    return SweepOutcome(path=out, total=len(points), skipped=skipped, counts=dict(counts),
+                        elapsed=time.perf_counter() - started, results=results, workers=n_workers)
+
+
+def _count(results: Results, status: str) -> int:
+    return sum(1 for r in results.rows.values() if r["status"] == status)
+
+
+def _progress_bar(total: int, initial: int, name: str, enabled: bool):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:
+        return None
+    return tqdm(total=total, initial=initial, unit="pt", desc=name, dynamic_ncols=True,
+                disable=None, file=sys.stderr)
+
+
+def summary(outcome: SweepOutcome) -> str:
+    c = outcome.counts
+    parts = [f"{c.get(OK, 0)} ok"]
+    for status in (FAILED, ERROR, CRASHED):
+        if c.get(status):
+            parts.append(f"{c[status]} {status}")
+    ran = outcome.total - outcome.skipped
+    text = (f"{outcome.total} points ({', '.join(parts)}); ran {ran}, {outcome.skipped} already done; "
+            f"{outcome.elapsed:.1f} s")
+    return text
+
+
+def main(args) -> int:
+    """The ``quadload sweep`` command (``args`` from ``quadload.cli``)."""
+    if not args.spec:
+        raise SpecError("no specification given: quadload sweep SPEC.yaml (see ssp/sweeps/)", "sweep")
+    if args.workers is not None and args.workers < 0:
+        raise SpecError(f"--workers must be >= 0 (got {args.workers})", "sweep")
+    spec = load_spec(args.spec)
+    outcome = run_sweep(spec, Path(args.out) if args.out else None, scheduler=args.scheduler,
+                        workers=args.workers, progress=not args.no_progress)
+    print(f"{spec.name}: {summary(outcome)}")
+    not_ok = [r for r in outcome.results.ordered_rows() if r["status"] != OK]
+    for r in not_ok[:3]:
+        inputs = ", ".join(f"{v}={r[v]!r}" for v in spec.variables)
+        print(f"  {r['status']}: {r['controller']} {inputs}: {r['error']}")
+    if len(not_ok) > 3:
+        print(f"  ... {len(not_ok) - 3} more (see the status and error columns)")
+    print(f"wrote {outcome.path}")
+    if args.report:
+        from .sweep_plots import write_report
+        figures = write_report(spec, outcome.results.ordered_rows(), outcome.path)
+        for path in figures:
+            print(f"wrote {path}")
+        if not figures:
+            print("report: nothing to draw (heat maps need two grid variables targeting plant.l and "
+                  "plant.m, the trade-off a variable targeting horizontal.k_lambda; or say so under "
+                  "report: in the specification)")
+    return 0 if not (outcome.counts.get(ERROR) or outcome.counts.get(CRASHED)) else 1
