@@ -9,6 +9,8 @@
                      [--plot figure.png] [--metrics-json metrics.json]
     quadload paper [--out DIR]
     quadload sweep SPEC [--scheduler tcp://host:port] [--report]
+    quadload export SSP OUT.fmu [--parameter-set NAME] [--step H] [--stop-time T]
+                     [--delay START=END ...]
 
 ``SSP`` is an ``.ssp`` archive, a directory holding ``SystemStructure.ssd``,
 or the name of a shipped scenario (``smc_step``; its archive is built when
@@ -114,6 +116,16 @@ def cmd_paper(args) -> int:
     return paper_main(out=Path(args.out), step=args.step, progress=not args.no_progress)
 
 
+def cmd_export(args) -> int:
+    from .scenarios import resolve
+    from .ssp.container import export_container
+    out = export_container(resolve(args.ssp), Path(args.out), parameter_set=args.parameter_set,
+                           step_size=args.step, stop_time=args.stop_time,
+                           delays=[_delay(d) for d in args.delay])
+    print(f"wrote {out}")
+    return 0
+
+
 def cmd_sweep(args) -> int:
     from .experiments.sweep import main as sweep_main
     return sweep_main(args)
@@ -162,6 +174,16 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--step", type=float, default=None, help="communication step [s] (default 1 ms)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_paper)
+
+    p = sub.add_parser("export", help="export the closed loop as one FMU (an FMPy container FMU)")
+    p.add_argument("ssp", help=".ssp archive, directory with SystemStructure.ssd, or scenario name")
+    p.add_argument("out", metavar="OUT.fmu", help="the FMU to write")
+    p.add_argument("--parameter-set", metavar="NAME", help="apply resources/NAME.ssv first")
+    p.add_argument("--step", type=float, help="the container's fixed step [s] (default: the SSD's)")
+    p.add_argument("--stop-time", type=float, help="DefaultExperiment stop time (default: the SSD's)")
+    p.add_argument("--delay", action="append", default=[], metavar="START=END",
+                   help="delay the connection START -> END by one step (breaks a loop)")
+    p.set_defaults(func=cmd_export)
 
     p = sub.add_parser("sweep", help="run a design study on Dask")
     p.add_argument("spec", nargs="?", help="sweep specification (YAML or TOML)")
