@@ -188,8 +188,9 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="run a design study on Dask")
     p.add_argument("spec", nargs="?", help="sweep specification (YAML or TOML)")
     p.add_argument("--scheduler", metavar="ADDRESS", help="an existing Dask scheduler (tcp://host:port)")
-    p.add_argument("--workers", type=int, default=None, help="local workers (default: one per core)")
-    p.add_argument("--out", default=None, help="results file (default from the spec)")
+    p.add_argument("--workers", type=int, default=None,
+                   help="local worker processes (default: one per core; 0: serially in this process)")
+    p.add_argument("--out", default=None, help="results file, .parquet or .csv (default from the spec)")
     p.add_argument("--report", action="store_true", help="write the plots of the results")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_sweep)
