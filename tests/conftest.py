@@ -8,5 +8,13 @@ from quadload import build, paths
 
 @pytest.fixture(scope="session")
 def fmu_paths():
-    """``{model name: path}`` of freshly built (or current) component FMUs."""
-    return build.build_fmus(paths.fmu_dir())
+    """``{model name: path}`` of freshly built (or current) component FMUs.
+    The C SMC (fmus/HorizontalSMC_C.fmu, used by ssp/smc_step_native) is
+    built too, so that every scenario can be packed from fmus/."""
+    from quadload.native.build import build_native_smc
+    fmus = build.build_fmus(paths.fmu_dir())
+    try:
+        build_native_smc()
+    except build.BuildError:
+        pass            # no C compiler: the tests that need the C SMC say so
+    return fmus

@@ -26,7 +26,8 @@ import numpy as np
 
 #: the scenarios issue 4 names, and all shipped ones
 COMPARED = ("smc_step", "pflc_step", "zvdd_step")
-SHIPPED = ("smc_step", "pflc_step", "zvdd_step", "zvdd_fx", "smc_tracking", "smc_uncertainty")
+SHIPPED = ("smc_step", "pflc_step", "zvdd_step", "zvdd_fx", "smc_tracking", "smc_uncertainty",
+           "smc_step_native")
 #: compared trajectories
 COMPARED_VARIABLES = ("plant.x", "plant.z", "plant.alpha")
 #: ecos_cli's parameter set: the name of every component-level binding set we write

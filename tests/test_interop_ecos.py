@@ -67,7 +67,7 @@ def runs():
     return get
 
 
-@pytest.mark.parametrize("name", I.COMPARED)
+@pytest.mark.parametrize("name", I.COMPARED + ("smc_step_native",))
 def test_ecos_cli_matches_jacobi(runs, name):
     ecos, ours = runs(name)
     assert len(ecos["iterations"]) == STEPS + 1

@@ -103,6 +103,9 @@ SCENARIOS = {
                          stop=20.0, sets=set()),
     "smc_uncertainty": dict(models={**LOOP, "horizontal": "HorizontalSMC"}, stop=20.0,
                             sets={"nominal", "p20", "p40", "nominal_ki", "p20_ki", "p40_ki"}),
+    # smc_step with the C SMC swapped in through the SSD (tests/test_swap.py)
+    "smc_step_native": dict(models={**LOOP, "horizontal": "HorizontalSMC_C"}, stop=20.0,
+                            sets={"l1", "l2", "l4", "l05_m05_k05", "l2_m05_k05"}),
 }
 
 
