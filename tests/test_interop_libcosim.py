@@ -77,3 +77,37 @@ def test_bare_fmus_and_archive_agree(fmu_paths):
                              I.COMPARED_VARIABLES, STOP)
     for v in I.COMPARED_VARIABLES:
         assert I.max_abs_diff(bare[v], archive[v]) <= 1e-12
+
+
+SSD_NS = "http://ssp-standard.org/SSP1/SystemStructureDescription"
+SSC_NS = "http://ssp-standard.org/SSP1/SystemStructureCommon"
+OSP_NS = "http://opensimulationplatform.com/SSP/OSPAnnotations"
+
+
+@pytest.mark.parametrize("name", I.SHIPPED)
+def test_shipped_sources_use_the_portable_layout(name):
+    """What libcosim and Ecos both need (/work/notes/interop.md §2), checked on
+    the sources the archives are packed from: libcosim's XML reader rejects a
+    namespace declared below the root, untyped connectors and a missing step;
+    Ecos reads a missing factor/offset as 0 and applies only named binding sets."""
+    from lxml import etree
+    from quadload import paths
+    source = paths.ssp_source_dir() / name
+    tree = etree.parse(str(source / "SystemStructure.ssd"))
+    root = tree.getroot()
+    assert root.get("version") == "1.0"
+    for el in root.iter(etree.Element):
+        assert el.nsmap == root.nsmap, f"namespace declared on {el.tag} (line {el.sourceline})"
+    systems = root.findall(f".//{{{SSD_NS}}}System")
+    assert len(systems) == 1 and systems[0].find(f"{{{SSD_NS}}}ParameterBindings") is None
+    for connector in root.iter(f"{{{SSD_NS}}}Connector"):
+        assert len(connector) == 1 and connector[0].tag.startswith(f"{{{SSC_NS}}}")
+    for lt in root.iter(f"{{{SSC_NS}}}LinearTransformation"):
+        assert lt.get("factor") is not None and lt.get("offset") is not None
+    fixed = root.find(f"{{{SSD_NS}}}DefaultExperiment/{{{SSD_NS}}}Annotations/"
+                      f"{{{SSC_NS}}}Annotation[@type='com.opensimulationplatform']/"
+                      f"{{{OSP_NS}}}Algorithm/{{{OSP_NS}}}FixedStepAlgorithm")
+    assert fixed is not None and float(fixed.get("baseStepSize")) == I.H
+    for binding in root.iter(f"{{{SSD_NS}}}ParameterBinding"):
+        ssv = etree.parse(str(source / binding.get("source"))).getroot()
+        assert ssv.get("name") == I.ECOS_PARAMETER_SET and binding.get("prefix") is None
