@@ -1,0 +1,590 @@
+"""``quadload paper``: every experiment of the paper, through the shipped SSP
+scenarios and the co-simulation master, side by side with the published numbers.
+
+``main(out, step, progress)`` runs the runs of ``quadload.experiments.cases``
+in parallel processes (one per core; each loads its own FMUs), each run
+measured with ``quadload.analysis.metrics``; the table cases are also run
+without FMI by ``quadload.analysis.monolithic``, derived from the same system
+structure:
+
+* the discrete loop (``simulate_fixed_step``): what the FMUs, the SSP wiring
+  and the master must compute exactly (the implementation check);
+* the continuous-time closed loop (``simulate_continuous``; for a shaper on
+  ``fx``, a delay equation, the discrete loop at a tenth of the step): the
+  monolithic reference. The difference is the co-simulation error — the
+  zero-order hold of the controls over a step and the one-step delay that
+  breaks the altitude/horizontal loop.
+
+It writes to ``out``: ``results.json`` (every number, deterministic: the same
+bytes on a rerun), the figures (PNG), ``report.md`` (tables, figures and
+findings) and ``timings.json`` (wall times, kept out of results.json).
+"""
+from __future__ import annotations
+
+import math
+import multiprocessing
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from pathlib import Path
+from typing import Dict, List, Optional, Sequence, Tuple
+
+import numpy as np
+
+from ..errors import ParameterError
+from . import cases as C
+
+#: Time series kept for the figures: one sample every this many seconds.
+TRACE_INTERVAL = 0.01
+#: Window of the residual and chatter measures [s] (MODEL.md §7).
+LAST = 5.0
+#: Fields of the figures' traces (``horizontal.fx`` holds the applied fx).
+TRACE_FIELDS = ("time", "plant.x", "plant.z", "plant.alpha", "plant.theta", "horizontal.fx",
+                "reference.x_ref", "reference.z_ref")
+#: Tolerances of the continuous-time reference: its own error (< 1e-6 in x and
+#: alpha against rtol = 1e-10) stays below 1 % of the co-simulation error it
+#: measures (1e-4 .. 1e-3 at 1 ms), at a third of the cost of the monolithic
+#: module's default 1e-11.
+REFERENCE_RTOL = 1e-7
+REFERENCE_ATOL = 1e-9
+#: State fields compared with the monolithic references.
+COMPARED = ("plant.x", "plant.z", "plant.alpha", "plant.theta")
+
+
+# -- one run (in a worker process) ------------------------------------------------
+
+def _source_of(system, end: str) -> Optional[str]:
+    for c in system.connections:
+        if c.end == end:
+            return c.start
+    return None
+
+
+def measure(result: np.ndarray, applied_fx: str = "horizontal.fx") -> Dict[str, Optional[float]]:
+    """The MODEL.md §7 metrics of a run plus its peaks and chatter measures
+    (``applied_fx``: the field holding the fx the attitude loop receives)."""
+    from ..analysis.metrics import find_column, metrics_from_result
+    metrics = metrics_from_result(result, last=LAST)
+    t = result["time"]
+    names = result.dtype.names
+    last = t >= t[-1] - LAST
+    # Position error in the X–Z plane (meaningful for a moving reference).
+    xr = result[find_column(result, "x_ref")]
+    zr = result[find_column(result, "z_ref")]
+    late = t >= t[0] + 1.0
+    error = np.hypot(result["plant.x"] - xr, result["plant.z"] - zr)
+    metrics["max_tracking_error"] = float(error[late].max()) if late.any() else None
+    theta = result["plant.theta"]
+    metrics["max_abs_theta"] = float(np.max(np.abs(theta)))
+    metrics["min_fz"] = float(result["altitude.fz"].min()) if "altitude.fz" in names else None
+    if "attitude.f" in names:
+        f = result["attitude.f"]
+        metrics["max_thrust"] = float(f.max())
+        metrics["min_vertical_thrust"] = float(np.min(f * np.cos(theta)))
+    fx = result[applied_fx] if applied_fx in names else None
+    metrics["max_abs_fx"] = float(np.max(np.abs(fx))) if fx is not None else None
+    metrics["fx_chatter"] = float(np.ptp(fx[last])) if fx is not None else None
+    metrics["sigma_chatter"] = (float(np.ptp(result["horizontal.sigma"][last]))
+                                if "horizontal.sigma" in names else None)
+    metrics.update(ripple(t, theta))
+    return metrics
+
+
+#: The ripple measure: deviation from a moving mean over this window [s],
+#: after this transient [s].
+RIPPLE_WINDOW = 0.5
+RIPPLE_FROM = 2.0
+
+
+def ripple(t: np.ndarray, y: np.ndarray) -> Dict[str, Optional[float]]:
+    """Amplitude and dominant frequency of the fast part of ``y``: its deviation
+    from a centred moving mean over ``RIPPLE_WINDOW`` seconds, for
+    ``t >= t0 + RIPPLE_FROM`` (and a half window before the end)."""
+    h = float(t[1] - t[0])
+    n = max(3, int(round(RIPPLE_WINDOW / h)) | 1)            # odd, centred
+    if t.size < n + 2:
+        return {"theta_ripple": None, "theta_ripple_frequency": None}
+    c = np.concatenate([[0.0], np.cumsum(y)])
+    mean = (c[n:] - c[:-n]) / n                              # mean of y[i .. i+n-1]
+    half = n // 2
+    fast = y[half:half + mean.size] - mean
+    tt = t[half:half + mean.size]
+    fast = fast[tt >= t[0] + RIPPLE_FROM]
+    if fast.size < n:
+        return {"theta_ripple": None, "theta_ripple_frequency": None}
+    spectrum = np.abs(np.fft.rfft(fast - fast.mean()))
+    freq = np.fft.rfftfreq(fast.size, h)
+    return {"theta_ripple": float(np.max(np.abs(fast))),
+            "theta_ripple_frequency": float(freq[1 + int(np.argmax(spectrum[1:]))])}
+
+
+def _trace(result: np.ndarray, applied_fx: str, step: float) -> np.ndarray:
+    stride = max(1, int(round(TRACE_INTERVAL / step)))
+    rows = result[::stride]
+    if rows["time"][-1] != result["time"][-1]:
+        rows = np.concatenate([rows, result[-1:]])
+    fields = [f for f in TRACE_FIELDS if f in result.dtype.names or f == "horizontal.fx"]
+    trace = np.empty(rows.shape[0], dtype=[(f, "f8") for f in fields])
+    for f in fields:
+        trace[f] = rows[applied_fx if f == "horizontal.fx" else f]
+    return trace
+
+
+def _relative(ours: Optional[float], ref: Optional[float]) -> Optional[float]:
+    if ours is None or ref is None or ref == 0.0:
+        return None
+    return (ours - ref) / abs(ref)
+
+
+def _references(case, result: np.ndarray, metrics, substeps: int) -> Dict[str, object]:
+    """The implementation check and the co-simulation error of one run."""
+    from ..analysis import monolithic
+    from ..analysis.metrics import metrics_from_result
+    started = time.perf_counter()
+    fixed = monolithic.simulate_fixed_step(case, substeps=substeps)
+    implementation = max(float(np.max(np.abs(result[n] - fixed[n]))) for n in COMPARED)
+    if case.shaper is not None and case.shaper.position == "fx":
+        fine = 10
+        ref = monolithic.simulate_fixed_step(case.with_step(case.step / fine), substeps=substeps)
+        ref = ref[::fine]
+        kind = "discrete loop at h/10 (a shaper on fx in the loop is a delay equation)"
+    else:
+        ref = monolithic.simulate_continuous(case, rtol=REFERENCE_RTOL, atol=REFERENCE_ATOL)
+        kind = "continuous-time closed loop"
+    ref_metrics = metrics_from_result(ref, last=LAST)
+    return {
+        "implementation_max_abs": implementation,
+        "kind": kind,
+        "metrics": ref_metrics,
+        "relative": {k: _relative(metrics.get(k), v) for k, v in ref_metrics.items()},
+        "max_abs": {n.split(".")[1]: float(np.max(np.abs(result[n] - ref[n]))) for n in COMPARED},
+        "wall": time.perf_counter() - started,
+    }
+
+
+def execute(spec: C.RunSpec, step: float, archive: str) -> Dict[str, object]:
+    """Run ``spec`` from the archive ``archive`` (and its references)."""
+    from ..master.execution import RunOptions, load_model_descriptions, run_system
+    from ..ssp.reader import open_system_structure
+    started = time.perf_counter()
+    out: Dict[str, object] = {"key": spec.key, "step": step}
+    with open_system_structure(Path(archive), parameter_set=spec.parameter_set) as system:
+        stop = spec.stop_time if spec.stop_time is not None else system.experiment.stop_time
+        out["stop_time"] = stop
+        run = run_system(system, RunOptions(assignments=list(spec.assignments), step_size=step,
+                                            stop_time=stop, progress=False))
+        applied_fx = _source_of(system, "attitude.fx") or "horizontal.fx"
+        out["complete"] = run.complete
+        out["time_reached"] = run.time_reached
+        out["error"] = None if run.error is None else str(run.error)
+        out["cosim_wall"] = run.wall_time
+        result = run.result
+        if result is None or len(result) < 2:
+            out["metrics"], out["trace"], out["reference"] = None, None, None
+            return out
+        out["metrics"] = measure(result, applied_fx)
+        out["trace"] = _trace(result, applied_fx, step)
+        out["reference"] = None
+        if spec.reference and run.complete:
+            mds = load_model_descriptions(system)
+            case = C.monolithic_case(system, mds, spec.assignments, step, stop)
+            substeps = int(C.effective_values(system, mds, spec.assignments)["plant"]["substeps"])
+            out["reference"] = _references(case, result, out["metrics"], substeps)
+    out["wall"] = time.perf_counter() - started
+    return out
+
+
+# -- all runs -------------------------------------------------------------------------
+
+def _cost(spec: C.RunSpec, step: float) -> float:
+    """A rough estimate of a run's CPU time, to start the longest first."""
+    steps = (spec.stop_time or 20.0) / (spec.step or step)
+    return steps * (3.0 if spec.reference else 1.0)
+
+
+def run_all(specs: Sequence[C.RunSpec], step: float, archives: Dict[str, Path],
+            progress: bool, workers: Optional[int] = None) -> Dict[str, Dict[str, object]]:
+    """``execute`` every spec in a process pool; results by key."""
+    from tqdm import tqdm
+    workers = max(1, min(workers or os.cpu_count() or 1, len(specs)))
+    order = sorted(specs, key=lambda s: _cost(s, step), reverse=True)
+    outcomes: Dict[str, Dict[str, object]] = {}
+    context = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=workers, mp_context=context) as pool, \
+            tqdm(total=len(specs), desc="quadload paper", unit="run", disable=not progress,
+                 file=sys.stderr, dynamic_ncols=True) as bar:
+        futures = {pool.submit(execute, s, s.step or step, str(archives[s.scenario])): s.key
+                   for s in order}
+        try:
+            for future in as_completed(futures):
+                key = futures[future]
+                outcomes[key] = future.result()
+                bar.set_postfix_str(key, refresh=False)
+                bar.update()
+        except BaseException:
+            pool.shutdown(wait=False, cancel_futures=True)
+            raise
+    return outcomes
+
+
+# -- analysis ---------------------------------------------------------------------------
+
+def _value(outcomes, key: str, quantity: str) -> Optional[float]:
+    metrics = outcomes[key].get("metrics") or {}
+    return metrics.get(quantity)
+
+
+def _row(outcomes, specs: Dict[str, C.RunSpec], row: C.Row) -> Dict[str, object]:
+    ours = _value(outcomes, row.run, row.quantity)
+    compared = abs(ours) if (row.magnitude and ours is not None) else ours
+    deviation = row.paper.deviation(compared) if row.paper is not None else None
+    reference = outcomes[row.run].get("reference") or {}
+    label, unit = C.QUANTITIES[row.quantity]
+    flag = "no paper value" if deviation is None else (
+        "ok" if abs(deviation) <= C.TOLERANCE else "deviates")
+    return {
+        "run": row.run, "case": specs[row.run].label, "quantity": row.quantity,
+        "label": label, "unit": unit,
+        "paper": row.paper.as_dict() if row.paper is not None else None,
+        "ours": ours, "deviation": deviation, "flag": flag,
+        "cause": row.cause if flag == "deviates" else "",
+        "cosim_error": (reference.get("relative") or {}).get(row.quantity),
+    }
+
+
+def _cosim_errors(outcomes, specs, keys: Sequence[str]) -> List[Dict[str, object]]:
+    rows = []
+    for key in keys:
+        ref = outcomes[key].get("reference")
+        if ref is None:
+            continue
+        rows.append({"run": key, "case": specs[key].label, "reference": ref["kind"],
+                     "settling_time_x": ref["relative"].get("settling_time_x"),
+                     "max_abs_alpha": ref["relative"].get("max_abs_alpha"),
+                     "max_abs": ref["max_abs"],
+                     "implementation_max_abs": ref["implementation_max_abs"],
+                     "reference_metrics": {k: ref["metrics"].get(k) for k in
+                                           ("settling_time_x", "max_abs_alpha")}})
+    return rows
+
+
+def _run_record(spec: C.RunSpec, outcome) -> Dict[str, object]:
+    ref = outcome.get("reference")
+    return {
+        "label": spec.label, "scenario": spec.scenario, "parameter_set": spec.parameter_set,
+        "assignments": {k: v for k, v in spec.assignments},
+        "step": outcome["step"], "stop_time": outcome.get("stop_time"),
+        "complete": outcome["complete"], "error": outcome["error"],
+        "time_reached": outcome["time_reached"], "metrics": outcome["metrics"],
+        "reference": None if ref is None else {k: v for k, v in ref.items() if k != "wall"},
+    }
+
+
+def _claims(outcomes) -> List[Dict[str, object]]:
+    """The issue's qualitative claims, checked on the runs."""
+    v = lambda key, q: _value(outcomes, key, q)  # noqa: E731
+    claims = []
+
+    def claim(text, values, passed):
+        claims.append({"claim": text, "values": values, "pass": bool(passed)})
+
+    t3 = [f"table3/l{l}" for l in (1, 2, 4)]
+    os_x = {k: v(k, "overshoot_x_percent") for k in t3}
+    claim("The SMC reaches x_ref without overshoot (< 0.5 %) for l = 1, 2, 4 m", os_x,
+          all(x is not None and x < 0.5 for x in os_x.values()))
+    z = {k: {"settling_time_z": v(k, "settling_time_z"),
+             "overshoot_z_percent": v(k, "overshoot_z_percent")} for k in t3}
+    claim("The altitude reaches z_ref without overshoot (< 0.5 %) within 3 s (Table 3 runs)", z,
+          all(r["settling_time_z"] is not None and r["settling_time_z"] < 3.0
+              and r["overshoot_z_percent"] < 0.5 for r in z.values()))
+    smc, pflc = v("table4/smc", "max_abs_alpha"), v("table4/pflc", "max_abs_alpha")
+    rel = abs(smc - pflc) / max(smc, pflc)
+    claim("At l = 0.5 m the SMC's and the PFLC's maximum swing are within 15 % of each other",
+          {"smc": smc, "pflc": pflc, "relative_difference": rel}, rel < 0.15)
+    f9 = {q: {"smc": v("fig9/smc", q), "pflc": v("fig9/pflc", q)}
+          for q in ("settling_time_x", "max_abs_alpha")}
+    claim("At l = 2 m the PFLC settles more slowly than the SMC and swings more", f9,
+          all(r["pflc"] is not None and r["smc"] is not None and r["pflc"] > r["smc"]
+              for r in f9.values()))
+    spread = {}
+    for suffix in ("", "_ki"):
+        keys = [f"uncertainty/{n}{suffix}" for n in ("nominal", "p20", "p40")]
+        for q in ("settling_time_x", "max_abs_alpha"):
+            values = [v(k, q) for k in keys]
+            spread[f"{q}{suffix}"] = (max(values) - min(values)) / values[0]
+    claim("The SMC's settling time and swing change by less than 15 % across the §4.3 "
+          "perturbations (relative to the nominal plant)", spread,
+          all(s < 0.15 for s in spread.values()))
+    return claims
+
+
+SWEEP_QUANTITIES = ("settling_time_x", "max_abs_alpha", "overshoot_x_percent",
+                    "residual_alpha_last", "min_cable_tension", "max_abs_theta")
+
+
+def _point(outcome) -> Dict[str, object]:
+    """A sweep point; the metrics of a run that failed (a slack cable) are not
+    comparable and are left out, with the failure and its time."""
+    metrics = outcome.get("metrics") or {}
+    ok = outcome["complete"]
+    return {"complete": ok, "error": outcome["error"],
+            "failed_at": None if ok else outcome["time_reached"],
+            **{q: metrics.get(q) if ok else None for q in SWEEP_QUANTITIES}}
+
+
+def _sweep(outcomes) -> Dict[str, object]:
+    curves = []
+    for l, m in C.SWEEP_LENGTHS:
+        points = [{"k_lambda": k, **_point(outcomes[C.sweep_key(l, k)])} for k in C.SWEEP_K]
+        curves.append({"l": l, "m": m, "points": points})
+    return {"k_lambda": list(C.SWEEP_K), "curves": curves,
+            "fast_attitude": {"run": C.FAST_ATTITUDE_KEY, "kptheta": C.FAST_ATTITUDE[0],
+                              "kdtheta": C.FAST_ATTITUDE[1], "l": C.SWEEP_LENGTHS[0][0],
+                              "k_lambda": C.SWEEP_K[-1], **_point(outcomes[C.FAST_ATTITUDE_KEY])}}
+
+
+def _step_check(outcomes) -> Dict[str, object]:
+    rows = []
+    for sweep, table in C.SWEEP_TWINS.items():
+        row = {"sweep_run": sweep, "table_run": table,
+               "sweep_step": outcomes[sweep]["step"], "table_step": outcomes[table]["step"]}
+        for q in ("settling_time_x", "max_abs_alpha"):
+            row[q] = _relative(_value(outcomes, sweep, q), _value(outcomes, table, q))
+        rows.append(row)
+    worst = max(abs(r[q]) for r in rows for q in ("settling_time_x", "max_abs_alpha")
+                if r[q] is not None)
+    return {"rows": rows, "max_abs_relative": worst}
+
+
+def _residuals(outcomes, specs) -> Dict[str, object]:
+    keys = ("residual_alpha_last", "residual_alpha", "sigma_chatter", "fx_chatter",
+            "settling_time_x", "max_abs_alpha")
+    chatter = [{"phi": phi, "run": C.phi_key(phi),
+                **{q: _value(outcomes, C.phi_key(phi), q) for q in keys}} for phi in C.PHI_VALUES]
+    robust = [{"omega_error": e, "controller": c, "run": C.omega_key(c, e),
+               **{q: _value(outcomes, C.omega_key(c, e), q) for q in keys}}
+              for c in ("zvdd", "smc") for e in C.OMEGA_ERRORS]
+    others = [{"run": k, "case": specs[k].label,
+               **{q: _value(outcomes, k, q) for q in keys}}
+              for k in ("table4/pflc", "table4/zvdd_fx", "fig9/smc", "fig9/pflc")]
+    return {"chatter": chatter, "robustness": robust, "others": others}
+
+
+LIMIT_QUANTITIES = ("min_cable_tension", "max_abs_theta", "min_fz", "min_vertical_thrust",
+                    "max_thrust", "max_abs_fx")
+
+
+def _limits(outcomes, specs: Sequence[C.RunSpec]) -> Dict[str, object]:
+    """The model's validity conditions in every run: the cable taut, |theta| < pi/2, fz > 0."""
+    rows = [{"run": s.key, "case": s.label, **{q: _value(outcomes, s.key, q) for q in LIMIT_QUANTITIES}}
+            for s in specs if not C.is_sweep(s.key)]
+    complete = [s.key for s in specs if outcomes[s.key]["complete"]]
+    sweep = [k for k in complete if C.is_sweep(k)]
+
+    def extreme(fn, q, keys):
+        pairs = [(_value(outcomes, k, q), k) for k in keys]
+        pairs = [p for p in pairs if p[0] is not None]
+        if not pairs:
+            return None
+        value, key = fn(pairs)
+        return {"value": value, "run": key}
+
+    def summary(keys):
+        return {"min_cable_tension": extreme(min, "min_cable_tension", keys),
+                "max_abs_theta": extreme(max, "max_abs_theta", keys),
+                "min_fz": extreme(min, "min_fz", keys),
+                "min_vertical_thrust": extreme(min, "min_vertical_thrust", keys)}
+
+    return {"rows": rows, "pitch_limit": math.pi / 2,
+            "sweep": summary(sweep),
+            "paper_runs": summary([k for k in complete if not C.is_sweep(k)]),
+            "failed": [{"run": s.key, "case": s.label, "error": outcomes[s.key]["error"],
+                        "failed_at": outcomes[s.key]["time_reached"]}
+                       for s in specs if not outcomes[s.key]["complete"]]}
+
+
+def _alternatives(outcomes, specs) -> List[Dict[str, object]]:
+    paper_rows = {(r.run, r.quantity): r for t in C.TABLES for r in t.rows}
+    out = []
+    for alt in C.ALTERNATIVES:
+        pairs = []
+        for default, other in alt.pairs:
+            quantities = {}
+            for q in alt.quantities:
+                row = paper_rows.get((default, q))
+                paper = row.paper if row is not None else None
+                values = {"default": _value(outcomes, default, q),
+                          "alternative": _value(outcomes, other, q)}
+                entry = {"paper": paper.as_dict() if paper else None, **values}
+                for name, x in values.items():
+                    if row is not None and row.magnitude and x is not None:
+                        x = abs(x)
+                    entry[f"deviation_{name}"] = paper.deviation(x) if paper else None
+                quantities[q] = entry
+            pairs.append({"default": default, "alternative": other,
+                          "case": specs[default].label, "alternative_case": specs[other].label,
+                          "quantities": quantities})
+        out.append({"key": alt.key, "title": alt.title, "note": alt.note, "pairs": pairs})
+    return out
+
+
+def analyse(specs: Sequence[C.RunSpec], outcomes, step: float, sweep_step: float) -> Dict[str, object]:
+    """Everything ``results.json`` holds (no timings: the same bytes on a rerun)."""
+    by_key = {s.key: s for s in specs}
+    tables = {}
+    for table in C.TABLES:
+        rows = [_row(outcomes, by_key, r) for r in table.rows]
+        runs = list(dict.fromkeys(r.run for r in table.rows))
+        tables[table.key] = {"title": table.title, "intro": table.intro, "figure": table.figure,
+                             "rows": rows, "cosim": _cosim_errors(outcomes, by_key, runs)}
+    deviations = [dict(r, table=k) for k, t in tables.items() for r in t["rows"]
+                  if r["flag"] == "deviates"]
+    references = [r for t in tables.values() for r in t["cosim"]]
+    failed = {s.key: outcomes[s.key]["error"] for s in specs
+              if not outcomes[s.key]["complete"] and not C.is_sweep(s.key)}
+    return {
+        "settings": {"step": step, "sweep_step": sweep_step, "tolerance": C.TOLERANCE,
+                     "last_window": LAST},
+        "runs": {s.key: _run_record(s, outcomes[s.key]) for s in specs},
+        "failed_runs": failed,      # runs of the paper's experiments that failed (not the sweep's)
+        "tables": tables,
+        "deviations": deviations,
+        "alternatives": _alternatives(outcomes, by_key),
+        "claims": _claims(outcomes),
+        "beyond": {"limits": _limits(outcomes, specs), "sweep": _sweep(outcomes),
+                   "residuals": _residuals(outcomes, by_key)},
+        "numerics": {
+            "step_check": _step_check(outcomes),
+            "implementation_max_abs": max(r["implementation_max_abs"] for r in references),
+            "cosim_max_abs": {q: max(r["max_abs"][q] for r in references)
+                              for q in ("x", "z", "alpha", "theta")},
+        },
+    }
+
+
+# -- figures ------------------------------------------------------------------------------
+
+def _reference_trace(trace: np.ndarray) -> np.ndarray:
+    ref = np.empty(trace.shape[0], dtype=[("time", "f8"), ("plant.x", "f8"), ("plant.z", "f8")])
+    ref["time"] = trace["time"]
+    ref["plant.x"] = trace["reference.x_ref"]
+    ref["plant.z"] = trace["reference.z_ref"]
+    return ref
+
+
+def figures(out: Path, specs, outcomes, results) -> Dict[str, str]:
+    """Write the PNGs; figure key -> file name."""
+    from . import plots
+    labels = {s.key: s.label for s in specs}
+    written: Dict[str, str] = {}
+    for fig in C.FIGURES:
+        runs = {labels[k]: outcomes[k]["trace"] for k in fig.runs if outcomes[k].get("trace") is not None}
+        if fig.key == "tracking" and runs:
+            runs["reference"] = _reference_trace(outcomes["tracking"]["trace"])
+        name = f"fig_{fig.key}.png"
+        plots.plot_responses(runs, out / name, title=fig.title)
+        written[fig.key] = name
+    if outcomes["tracking"].get("trace") is not None:
+        tr = outcomes["tracking"]["trace"]
+        plots.plot_path({"SMC": (tr["plant.x"], tr["plant.z"]),
+                         "reference": (tr["reference.x_ref"], tr["reference.z_ref"])},
+                        out / "fig_tracking_xz.png", title="Fig. 7: the X–Z path")
+        written["tracking_xz"] = "fig_tracking_xz.png"
+    # The alternatives next to the defaults.
+    alt_runs = {labels[k] + suffix: outcomes[k]["trace"] for k, suffix in (
+        ("table4/smc", " (l = 0.5)"), ("alt/k04/table4", " (l = 0.5)"),
+        ("fig9/smc", " (l = 2)"), ("alt/k04/fig9", " (l = 2)")) if outcomes[k].get("trace") is not None}
+    plots.plot_responses(alt_runs, out / "fig_alt_k04.png", title="§4.2: SMC k_λ = 0.5 (paper) and 0.4")
+    written["alt_k04"] = "fig_alt_k04.png"
+    sweep = results["beyond"]["sweep"]
+    plots.plot_tradeoff(
+        {f"l = {c['l']:g} m, m = {c['m']:g} kg": [(p["k_lambda"], p["settling_time_x"], p["max_abs_alpha"])
+                                                 for p in c["points"]] for c in sweep["curves"]},
+        out / "fig_k_lambda_sweep.png",
+        title=f"SMC: settling time against max swing, k_λ = {C.SWEEP_K[0]:g} … {C.SWEEP_K[-1]:g}")
+    written["sweep"] = "fig_k_lambda_sweep.png"
+    res = results["beyond"]["residuals"]
+    chatter = [r for r in res["chatter"]]
+    phis = [max(r["phi"], 1e-5) for r in chatter]
+    plots.plot_xy(
+        [("residual |α|, last 5 s [rad]", {"SMC": (phis, [r["residual_alpha_last"] for r in chatter])}, True),
+         ("σ peak-to-peak, last 5 s [m/s]", {"SMC": (phis, [r["sigma_chatter"] for r in chatter])}, True),
+         ("x settling time [s]", {"SMC": (phis, [r["settling_time_x"] for r in chatter])}, False)],
+        "boundary layer φ [m/s] (φ = 0, pure sign, drawn at 1e-5)", out / "fig_chatter_phi.png",
+        logx=True, title="SMC chatter against the boundary layer (Table 4 case)")
+    written["chatter"] = "fig_chatter_phi.png"
+    series = {}
+    for c, label in (("zvdd", "ZVDD on x_ref"), ("smc", "SMC (k_λ = 0.5)")):
+        rows = [r for r in res["robustness"] if r["controller"] == c]
+        series[label] = ([100 * r["omega_error"] for r in rows], rows)
+    plots.plot_xy(
+        [("residual |α|, last 5 s [rad]",
+          {k: (x, [r["residual_alpha_last"] for r in rows]) for k, (x, rows) in series.items()}, True),
+         ("max |α| [rad]", {k: (x, [r["max_abs_alpha"] for r in rows]) for k, (x, rows) in series.items()},
+          False)],
+        "error of the design frequency ω [%]", out / "fig_omega_error.png",
+        title="Residual swing against an error in the pendulum frequency, l = m = 0.5")
+    written["omega"] = "fig_omega_error.png"
+    return written
+
+
+# -- entry point ------------------------------------------------------------------------
+
+def _check_step(step: float, stops: Sequence[float]) -> None:
+    if not (isinstance(step, (int, float)) and math.isfinite(step) and step > 0.0):
+        raise ParameterError(f"the communication step must be a positive number of seconds "
+                             f"(got {step!r})", "--step")
+    for stop in stops:
+        n = stop / step
+        if abs(n - round(n)) > 1e-9 * max(1.0, n) or round(n) < 100:
+            raise ParameterError(f"the communication step {step!r} s must divide the runs' "
+                                 f"{stop:g} s into at least 100 whole steps", "--step")
+
+
+def main(out: Path, step: Optional[float] = None, progress: bool = True,
+         workers: Optional[int] = None) -> int:
+    """Run every experiment and write the report to ``out``; 0 when every
+    run completed (the report is written either way)."""
+    from ..atomic import write_json, write_text
+    from ..scenarios import ensure_scenario
+    from .report import render
+    started = time.perf_counter()
+    step = C.PAPER_STEP if step is None else float(step)
+    sweep_step = max(step, C.SWEEP_STEP)
+    _check_step(step, (20.0, C.COMPARISON_STOP))
+    _check_step(sweep_step, (20.0,))
+    specs = C.runs(sweep_step)
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    archives = {name: ensure_scenario(name) for name in sorted({s.scenario for s in specs})}
+    prepared = time.perf_counter()
+    outcomes = run_all(specs, step, archives, progress, workers)
+    simulated = time.perf_counter()
+    results = analyse(specs, outcomes, step, sweep_step)
+    write_json(out / "results.json", results)
+    written = figures(out, specs, outcomes, results)
+    finished = time.perf_counter()
+    timings = {
+        "total_wall": finished - started,
+        "build_check_wall": prepared - started,
+        "simulation_wall": simulated - prepared,
+        "analysis_and_figures_wall": finished - simulated,
+        "workers": max(1, min(workers or os.cpu_count() or 1, len(specs))),
+        "cpu_count": os.cpu_count(),
+        "runs": {s.key: {"cosim": outcomes[s.key].get("cosim_wall"),
+                         "reference": (outcomes[s.key].get("reference") or {}).get("wall"),
+                         "total": outcomes[s.key].get("wall")} for s in specs},
+    }
+    write_json(out / "timings.json", timings)
+    write_text(out / "report.md", render(results, written, timings))
+    claims_ok = sum(c["pass"] for c in results["claims"])
+    print(f"wrote {out / 'report.md'}, {out / 'results.json'} and {len(written)} figures "
+          f"({len(specs)} runs in {timings['total_wall']:.1f} s on {timings['workers']} workers; "
+          f"{len(results['deviations'])} numbers deviate by more than "
+          f"{100 * C.TOLERANCE:.0f} %; {claims_ok}/{len(results['claims'])} claims hold)")
+    if results["failed_runs"]:
+        for key, error in results["failed_runs"].items():
+            print(f"quadload: run {key} failed: {error}", file=sys.stderr)
+        return 1
+    return 0

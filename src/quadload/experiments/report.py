@@ -1,0 +1,396 @@
+"""``report.md`` of ``quadload paper``: the results (``paper.analyse``) as
+markdown tables, the figures, the findings and the timings. Formatting only:
+every number comes from ``results``."""
+from __future__ import annotations
+
+from collections import OrderedDict
+from typing import Dict, Iterable, List, Optional, Sequence
+
+from . import cases as C
+
+
+def num(x: Optional[float]) -> str:
+    """A number for a table: 3 significant digits, scientific when small."""
+    if x is None:
+        return "—"
+    if x == 0.0:
+        return "0"
+    if abs(x) < 1e-3 or abs(x) >= 1e5:
+        return f"{x:.2e}"
+    text = f"{x:#.3g}"
+    return text[:-1] if text.endswith(".") else text
+
+
+def pct(x: Optional[float], digits: int = 1) -> str:
+    if x is None:
+        return "—"
+    if x == 0.0:
+        return "0 %"
+    if abs(100 * x) < 10 ** -digits:
+        return f"{100 * x:+.1e} %"
+    return f"{100 * x:+.{digits}f} %"
+
+
+def paper_text(paper: Optional[Dict[str, object]]) -> str:
+    if not paper:
+        return "—"
+    if "text" in paper:
+        return str(paper["text"])
+    if "value" in paper:
+        return num(paper["value"])
+    if "low" in paper:
+        return f"{num(paper['low'])}–{num(paper['high'])}"
+    return f"< {num(paper['bound'])}"
+
+
+VERDICT = {"ok": "✓", "deviates": "**deviates**", "no paper value": ""}
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]]) -> List[str]:
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return lines + [""]
+
+
+def _quantity(label: str, unit: str) -> str:
+    return f"{label} [{unit}]" if unit and unit != "%" else (f"{label} [%]" if unit else label)
+
+
+def _paper_table(table: Dict[str, object], causes: "OrderedDict[str, int]") -> List[str]:
+    rows = []
+    previous = None
+    for r in table["rows"]:
+        verdict = VERDICT[r["flag"]]
+        if r["flag"] == "deviates" and r["cause"]:
+            n = causes.setdefault(r["cause"], len(causes) + 1)
+            verdict += f" ({n})"
+        rows.append((r["case"] if r["case"] != previous else "", _quantity(r["label"], r["unit"]),
+                     paper_text(r["paper"]), num(r["ours"]), pct(r["deviation"]),
+                     pct(r["cosim_error"], 3), verdict))
+        previous = r["case"]
+    return _table(("case", "quantity", "paper", "ours", "deviation", "co-sim error", ""), rows)
+
+
+def _cosim_table(rows: Sequence[Dict[str, object]]) -> List[str]:
+    if not rows:
+        return []
+    kinds = sorted({r["reference"] for r in rows})
+    lines = ["Co-simulation against the monolithic reference of the same case ("
+             + "; ".join(kinds) + "): relative error of t_s and max |α|, largest state "
+             "differences over the run, and the difference to the monolithic discrete loop "
+             "(the FMUs, the SSP wiring and the master must compute it exactly):", ""]
+    lines += _table(("case", "Δ t_s", "Δ max |α|", "max |Δx| [m]", "max |Δz| [m]", "max |Δα| [rad]",
+                     "max |Δθ| [rad]", "vs discrete loop"),
+                    ((r["case"], pct(r["settling_time_x"], 3), pct(r["max_abs_alpha"], 3),
+                      num(r["max_abs"]["x"]), num(r["max_abs"]["z"]), num(r["max_abs"]["alpha"]),
+                      num(r["max_abs"]["theta"]), num(r["implementation_max_abs"])) for r in rows))
+    return lines
+
+
+def _figure(name: Optional[str], caption: str = "") -> List[str]:
+    if not name:
+        return []
+    return [f"![{caption or name}]({name})", ""] + ([f"*{caption}*", ""] if caption else [])
+
+
+def _claims(claims) -> List[str]:
+    return [f"- {'✓' if c['pass'] else '✗ **fails**'} {c['claim']}" for c in claims] + [""]
+
+
+def _alternative(alt: Dict[str, object]) -> List[str]:
+    lines = [f"### {alt['title']}", "", alt["note"], ""]
+    rows = []
+    for pair in alt["pairs"]:
+        first = True
+        for q, e in pair["quantities"].items():
+            label, unit = C.QUANTITIES[q]
+            rows.append((pair["case"] if first else "", _quantity(label, unit), paper_text(e["paper"]),
+                         num(e["default"]), pct(e["deviation_default"]), num(e["alternative"]),
+                         pct(e["deviation_alternative"])))
+            first = False
+    return lines + _table(("case", "quantity", "paper", "default", "deviation", "alternative",
+                           "deviation"), rows)
+
+
+def _extreme(e: Optional[Dict[str, object]], unit: str, labels: Dict[str, str]) -> str:
+    if not e:
+        return "—"
+    return f"{num(e['value'])} {unit} ({labels.get(e['run'], e['run'])})"
+
+
+def _limits(limits: Dict[str, object], labels: Dict[str, str]) -> List[str]:
+    pr = limits["paper_runs"]
+    half_pi = limits["pitch_limit"]
+    holds = (pr["min_cable_tension"]["value"] > 0.0 and pr["max_abs_theta"]["value"] < half_pi
+             and pr["min_fz"]["value"] > 0.0)
+    theta_share = 100 * pr["max_abs_theta"]["value"] / half_pi
+    lines = ["## Beyond the paper", "",
+             "### Does the model stay valid?", "",
+             "The model assumes a taut cable (tension > 0) and a pitch angle inside |θ| < π/2, "
+             "and the SMC's surface needs a positive vertical thrust fz > 0 (then c3 < l). Over the "
+             "runs of the paper's experiments (tables, alternatives, residual studies) the smallest "
+             f"cable tension is {_extreme(pr['min_cable_tension'], 'N', labels)}, the largest |θ| "
+             f"{_extreme(pr['max_abs_theta'], 'rad', labels)}, {theta_share:.0f} % of π/2, the "
+             f"smallest commanded fz {_extreme(pr['min_fz'], 'N', labels)} and the smallest "
+             f"applied f cos θ {_extreme(pr['min_vertical_thrust'], 'N', labels)}. "
+             + ("The assumptions hold in every one of these runs." if holds else
+                "**The assumptions are violated in some runs** (see the table)."), ""]
+    rows = [(r["case"] + f" ({r['run']})", num(r["min_cable_tension"]), num(r["max_abs_theta"]),
+             num(r["min_fz"]), num(r["min_vertical_thrust"]), num(r["max_thrust"]),
+             num(r["max_abs_fx"])) for r in limits["rows"]]
+    lines += _table(("case", "min tension [N]", "max |θ| [rad]", "min fz [N]", "min f cos θ [N]",
+                     "max f [N]", "max |fx| [N]"), rows)
+    sw = limits["sweep"]
+    lines += [f"In the completed runs of the k_λ sweep below the smallest tension is "
+              f"{_extreme(sw['min_cable_tension'], 'N', labels)} and the largest |θ| "
+              f"{_extreme(sw['max_abs_theta'], 'rad', labels)}."]
+    if limits["failed"]:
+        lines += [" Runs that left the model's validity:", ""]
+        lines += [f"- {f['case']} ({f['run']}): stopped at t = {num(f['failed_at'])} s — {f['error']}"
+                  for f in limits["failed"]]
+    return lines + [""]
+
+
+def _point(p: Dict[str, object]) -> str:
+    if not p["complete"]:
+        return f"cable slack at t = {num(p['failed_at'])} s"
+    return f"{num(p['settling_time_x'])} / {num(p['max_abs_alpha'])}"
+
+
+def _sweep(sweep: Dict[str, object], figure: Optional[str], step: float) -> List[str]:
+    lines = ["### k_λ: settling time against swing", "",
+             f"The SMC's poles sit at −k_λ √(g/l) (triple). Sweeping k_λ over "
+             f"{', '.join(f'{k:g}' for k in sweep['k_lambda'])} (step {num(step)} s, see Numerics) "
+             "shows the trade-off the paper's two choices (k_λ = 1 and 0.5) sit on: slower poles "
+             "swing less and settle later, until the poles are so slow that settling takes longer "
+             "again (or, at the fast end, the loop loses its margin).", ""]
+    header = ["k_λ"] + [f"l = {c['l']:g} m, m = {c['m']:g}: t_s [s] / max |α| [rad]"
+                        for c in sweep["curves"]]
+    rows = [[f"{k:g}"] + [_point(c["points"][i]) for c in sweep["curves"]]
+            for i, k in enumerate(sweep["k_lambda"])]
+    lines += _table(header, rows)
+    fast = sweep["fast_attitude"]
+    failed = [(c["l"], p) for c in sweep["curves"] for p in c["points"] if not p["complete"]]
+    if failed:
+        lines += ["Where the cable goes slack the closed loop has lost stability: the swing grows "
+                  "until the taut-cable model no longer applies and the plant FMU refuses to step. "
+                  f"The cause is the attitude loop's lag: the same case (l = {fast['l']:g} m, "
+                  f"k_λ = {fast['k_lambda']:g}) with a faster attitude loop (kpθ = {fast['kptheta']:g}, "
+                  f"kdθ = {fast['kdtheta']:g}, poles at −40 instead of −20 rad/s) "
+                  + (f"settles in {num(fast['settling_time_x'])} s with max |α| = "
+                     f"{num(fast['max_abs_alpha'])} rad" if fast["complete"] else
+                     f"fails as well (at t = {num(fast['failed_at'])} s)")
+                  + ". The inner loop must stay several times faster than the surface's poles.", ""]
+    return lines + _figure(figure, "Settling time against max swing for each cable length; "
+                           "points labelled with k_λ (failed runs are left out).")
+
+
+def _residuals(res: Dict[str, object], figures: Dict[str, str]) -> List[str]:
+    chatter = res["chatter"]
+    base = chatter[0]
+    lines = ["### Residual swing and where it comes from", "",
+             "Residual swing is measured after the settling time and over the last 5 s of the "
+             "run. Its sources differ by controller:", ""]
+    cured = [r for r in chatter[1:] if r["residual_alpha_last"] is not None
+             and base["residual_alpha_last"] and r["residual_alpha_last"] < 0.01 * base["residual_alpha_last"]]
+    text = (f"- **SMC**: with φ = 0 the switching term η2 sign(σ)/den flips at the communication "
+            f"step once σ is inside its reaching band: σ chatters with a peak-to-peak of "
+            f"{num(base['sigma_chatter'])} m/s, fx with {num(base['fx_chatter'])} N, and the payload "
+            f"keeps {num(base['residual_alpha_last'])} rad of swing in the last 5 s.")
+    if cured:
+        first = cured[0]
+        dts = (first["settling_time_x"] - base["settling_time_x"]) / base["settling_time_x"]
+        text += (f" A boundary layer φ = {first['phi']:g} m/s (wider than the chatter band) removes "
+                 f"it ({num(first['residual_alpha_last'])} rad) and changes t_s by {pct(dts, 2)}; "
+                 "wider layers slow the approach to the surface and cost settling time.")
+    else:
+        text += " None of the boundary layers tried removes it."
+    lines += [text,
+              f"- After t_s the SMC's payload still swings up to {num(base['residual_alpha'])} rad: "
+              "the tail of the transient, not chatter (the paper reports no residual for the SMC).",
+              ""]
+    lines += _table(("φ [m/s]", "residual |α| last 5 s [rad]", "residual |α| after t_s [rad]",
+                     "σ p-p [m/s]", "fx p-p [N]", "t_s [s]", "max |α| [rad]"),
+                    ((f"{r['phi']:g}", num(r["residual_alpha_last"]), num(r["residual_alpha"]),
+                      num(r["sigma_chatter"]), num(r["fx_chatter"]), num(r["settling_time_x"]),
+                      num(r["max_abs_alpha"])) for r in chatter))
+    lines += _figure(figures.get("chatter"), "SMC chatter and settling time against the boundary "
+                     "layer φ (Table 4's case, l = m = 0.5, k_λ = 0.5).")
+    rob = res["robustness"]
+    z = {r["omega_error"]: r for r in rob if r["controller"] == "zvdd"}
+    s = {r["omega_error"]: r for r in rob if r["controller"] == "smc"}
+    lines += [f"- **ZVDD**: feedforward; it cancels the pendulum mode it was designed for. With the "
+              f"design ω = √(g/l) its residual (last 5 s) is {num(z[0.0]['residual_alpha_last'])} rad; "
+              f"with ω 30 % low {num(z[-0.3]['residual_alpha_last'])} rad, 30 % high "
+              f"{num(z[0.3]['residual_alpha_last'])} rad, and the max swing grows from "
+              f"{num(z[0.0]['max_abs_alpha'])} to {num(z[0.3]['max_abs_alpha'])} rad at +30 %. "
+              "The slow PD loop (poles at −1) hardly excites the 4.4 rad/s mode in the first place, "
+              "so even the mistuned shaper leaves little.",
+              f"- **SMC designed for the same wrong ω** (its model cable length l = g/ω²): residual "
+              f"{num(s[-0.3]['residual_alpha_last'])} / {num(s[0.0]['residual_alpha_last'])} / "
+              f"{num(s[0.3]['residual_alpha_last'])} rad at −30 / 0 / +30 % — its residual is its "
+              "chatter, whatever ω it assumes: feedback needs no accurate ω, the paper's argument. "
+              "The mistuned SMC's transient changes, though (see the table).", ""]
+    lines += _table(("controller", "ω error", "residual |α| last 5 s [rad]",
+                     "residual |α| after t_s [rad]", "max |α| [rad]", "t_s [s]"),
+                    ((("ZVDD on x_ref" if r["controller"] == "zvdd" else "SMC k_λ = 0.5"),
+                      f"{100 * r['omega_error']:+.0f} %", num(r["residual_alpha_last"]),
+                      num(r["residual_alpha"]), num(r["max_abs_alpha"]), num(r["settling_time_x"]))
+                     for r in rob))
+    lines += _figure(figures.get("omega"), "Residual swing (last 5 s) and max swing against an "
+                     "error in the design frequency: the ZVDD shaper and the SMC.")
+    lines += ["The other controllers of the comparison:", ""]
+    lines += _table(("case", "residual |α| last 5 s [rad]", "residual |α| after t_s [rad]",
+                     "fx p-p last 5 s [N]"),
+                    ((r["case"] + f" ({r['run']})", num(r["residual_alpha_last"]), num(r["residual_alpha"]),
+                      num(r["fx_chatter"])) for r in res["others"]))
+    fx = next(r for r in res["others"] if r["run"] == "table4/zvdd_fx")
+    lines += ["The PFLC has no switching term: its residual is what its swing damping (kα α̇) has "
+              "not yet removed. The ZVDD on fx sits inside the feedback loop, where the shaper's "
+              "delays act on the loop itself instead of on the command: the payload still swings "
+              f"{num(fx['residual_alpha_last'])} rad in the last 5 s.", ""]
+    return lines
+
+
+def _numerics(results: Dict[str, object]) -> List[str]:
+    n = results["numerics"]
+    sc = n["step_check"]
+    settings = results["settings"]
+    lines = ["## Numerics", "",
+             f"- Implementation: every table case agrees with the monolithic discrete loop "
+             f"(quadload.analysis.monolithic.simulate_fixed_step: the same Gauss–Seidel sequence and "
+             f"RK4 step, without FMI) to {num(n['implementation_max_abs'])} in x, z, α and θ.",
+             f"- Co-simulation error: against the continuous-time closed loop (no hold, no delay) "
+             f"the {num(settings['step'])} s co-simulation differs by at most "
+             f"{num(n['cosim_max_abs']['x'])} m in x, {num(n['cosim_max_abs']['z'])} m in z and "
+             f"{num(n['cosim_max_abs']['alpha'])} rad in α over all table cases; the per-case "
+             "relative errors of t_s and max |α| are in the tables' \"co-sim error\" column.",
+             f"- The k_λ sweep runs at {num(settings['sweep_step'])} s. At the sweep points that "
+             f"coincide with a table case (at {num(settings['step'])} s) t_s and max |α| differ "
+             f"by at most {pct(sc['max_abs_relative'], 3)} "
+             f"({'< 1 %: the coarser step does not change the conclusions' if sc['max_abs_relative'] < 0.01 else 'MORE than 1 %'}).",
+             ""]
+    lines += _table(("sweep run", "table run", "Δ t_s", "Δ max |α|"),
+                    ((r["sweep_run"], r["table_run"], pct(r["settling_time_x"], 3),
+                      pct(r["max_abs_alpha"], 3)) for r in sc["rows"]))
+    return lines
+
+
+def _timings(timings: Dict[str, object], n_runs: int) -> List[str]:
+    slow = sorted(timings["runs"].items(), key=lambda kv: -(kv[1]["total"] or 0.0))[:5]
+    return ["## Timings", "",
+            f"`quadload paper` ran {n_runs} co-simulations (and the monolithic references of the "
+            f"table cases) in **{timings['total_wall']:.1f} s** wall time on "
+            f"{timings['workers']} worker processes ({timings['cpu_count']} CPUs): "
+            f"{timings['simulation_wall']:.1f} s simulating, {timings['build_check_wall']:.1f} s "
+            f"checking the FMUs and archives, {timings['analysis_and_figures_wall']:.1f} s for "
+            "the analysis and the figures. Slowest runs (co-simulation + references, wall):", ""] + \
+        _table(("run", "co-simulation [s]", "references [s]", "total [s]"),
+               ((k, f"{v['cosim']:.1f}" if v["cosim"] else "—",
+                 f"{v['reference']:.1f}" if v["reference"] else "—", f"{v['total']:.1f}")
+                for k, v in slow)) + \
+        ["Timings are not in results.json, which is byte-identical on a rerun.", ""]
+
+
+def _tracking_notes(runs: Dict[str, object]) -> List[str]:
+    m = {k: (runs[k]["metrics"] or {}) for k in ("tracking", "tracking/phi", "tracking/fast_attitude")}
+    if any(v.get("theta_ripple") is None for v in m.values()):
+        return []
+    base, phi, fast = m["tracking"], m["tracking/phi"], m["tracking/fast_attitude"]
+    return [f"The pitch (and with it fx) carries a ripple of {num(base['theta_ripple'])} rad at "
+            f"{num(base['theta_ripple_frequency'])} Hz while tracking (visible in Fig. 7). It is not "
+            f"the switching term: with a boundary layer φ = 0.001 it is {num(phi['theta_ripple'])} rad. "
+            f"It is a mode of the horizontal loop with the attitude loop: with a faster attitude loop "
+            f"(kpθ = 1600, kdθ = 80) it becomes {num(fast['theta_ripple'])} rad at "
+            f"{num(fast['theta_ripple_frequency'])} Hz. The SMC's design model has no attitude "
+            "dynamics, so the surface cannot account for it; the tracking error and swing change "
+            f"little (max |α| {num(base['max_abs_alpha'])} / {num(phi['max_abs_alpha'])} / "
+            f"{num(fast['max_abs_alpha'])} rad).", ""]
+
+
+def _notes(key: str, table: Dict[str, object], runs: Dict[str, object]) -> List[str]:
+    """Findings under a table, from its numbers."""
+    if key == "tracking":
+        return _tracking_notes(runs)
+    if key != "uncertainty":
+        return []
+    rows = {(r["run"], r["quantity"]): r["ours"] for r in table["rows"]}
+    names = ("nominal", "p20", "p40")
+    errors = [rows.get((f"uncertainty/{n}_ki", "steady_state_error_z")) for n in names]
+    overshoot = [rows.get((f"uncertainty/{n}_ki", "overshoot_z_percent")) for n in names]
+    if None in errors or None in overshoot:
+        return []
+    return [f"With the integral action the altitude error vanishes (|z(T) − z_ref| ≤ "
+            f"{num(max(abs(e) for e in errors))} m), but the 1 m altitude step now overshoots by "
+            f"{' / '.join(num(o) for o in overshoot)} % (+0 / +20 / +40 %): kiz = 2 on top of "
+            "kpz = kdz = 4 without anti-windup. The remedy removes the error the paper mentions at "
+            "a cost it does not discuss; the horizontal figures barely change.", ""]
+
+
+def render(results: Dict[str, object], figures: Dict[str, str], timings: Dict[str, object]) -> str:
+    settings = results["settings"]
+    causes: "OrderedDict[str, int]" = OrderedDict()
+    lines = ["# Reproduction of the paper's simulations", "",
+             "Generated by `quadload paper`: every experiment of the paper run through the shipped "
+             "SSP scenarios (ssp/) and the FMU co-simulation master, Gauss–Seidel with the paper's "
+             f"sequencing, communication step {num(settings['step'])} s. The model and the "
+             "reconstructed laws and parameters are /work/shared/spec/MODEL.md's (the paper lost its "
+             "equations and Table 1). Metrics (MODEL.md §7): settling time = first time after "
+             "which |x − x_ref| stays within 2 % of the step; residual swing = max |α| after t_s and "
+             "over the last 5 s. **deviation** = (ours − paper)/paper (0 inside a range or under a "
+             f"bound); numbers off by more than {100 * settings['tolerance']:.0f} % are marked and "
+             "explained. **co-sim error** = (co-simulation − monolithic reference)/reference for "
+             "the same case.", ""]
+    lines += ["## Summary", "", "Claims of the paper checked on these runs:", ""]
+    lines += _claims(results["claims"])
+    devs = results["deviations"]
+    lines += [f"{len(devs)} numbers deviate from the paper by more than "
+              f"{100 * settings['tolerance']:.0f} %: "
+              + ", ".join(f"{d['case']} {d['label']} ({pct(d['deviation'], 0)})" for d in devs)
+              + ". Their likely causes are numbered under each table and collected in "
+              "\"Deviations\" below.", ""]
+    if results["failed_runs"]:
+        lines += ["**Runs that failed:**", ""] + [f"- {k}: {e}" for k, e in results["failed_runs"].items()] + [""]
+    for key, table in results["tables"].items():
+        lines += [f"## {table['title']}", ""]
+        if table["intro"]:
+            lines += [table["intro"], ""]
+        before = len(causes)
+        lines += _paper_table(table, causes)
+        new = list(causes.items())[before:]
+        for cause, n in new:
+            lines += [f"({n}) Most likely cause: {cause}.", ""]
+        lines += _notes(key, table, results["runs"])
+        lines += _cosim_table(table["cosim"])
+        fig = next((f for f in C.FIGURES if f.key == table["figure"]), None)
+        if fig is not None:
+            lines += _figure(figures.get(fig.key), fig.title + (" — " + fig.caption if fig.caption else ""))
+        if key == "tracking":
+            lines += _figure(figures.get("tracking_xz"), "The tracking run in the X–Z plane.")
+    lines += ["## Deviations", ""]
+    if devs:
+        lines += _table(("table", "case", "quantity", "paper", "ours", "deviation", "cause"),
+                        ((d["table"], d["case"], d["label"], paper_text(d["paper"]), num(d["ours"]),
+                          pct(d["deviation"]), f"({causes[d['cause']]})" if d["cause"] in causes else "")
+                         for d in devs))
+        lines += [f"({n}) {cause}." for cause, n in causes.items()] + [""]
+    else:
+        lines += ["None.", ""]
+    lines += ["## Alternative reconstructions", "",
+              "Defaults are MODEL.md's and are not tuned to hide a deviation; these reconstructions "
+              "match some of the paper's numbers better and are shown side by side. They run at "
+              f"the sweep's step ({num(settings['sweep_step'])} s), which moves settling times "
+              "and swings by far less than 1 % (see Numerics).", ""]
+    for alt in results["alternatives"]:
+        lines += _alternative(alt)
+        if alt["key"] == "k04":
+            lines += _figure(figures.get("alt_k04"), "SMC at k_λ = 0.5 (the paper's statement) and "
+                             "0.4 (the alternative) in Table 4's and Fig. 9's cases.")
+    beyond = results["beyond"]
+    labels = {k: r["label"] for k, r in results["runs"].items()}
+    lines += _limits(beyond["limits"], labels)
+    lines += _sweep(beyond["sweep"], figures.get("sweep"), settings["sweep_step"])
+    lines += _residuals(beyond["residuals"], figures)
+    lines += _numerics(results)
+    lines += _timings(timings, len(results["runs"]))
+    return "\n".join(lines).rstrip() + "\n"
