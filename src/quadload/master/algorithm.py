@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import ctypes
 from dataclasses import dataclass, field
+from operator import itemgetter
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
@@ -162,16 +163,46 @@ def _gather(values: np.ndarray, slot: Slot, previous: Optional[np.ndarray]) -> N
 
 
 class _Loop:
-    """Per-slot call tuples bound for the step loop (the hot path)."""
+    """Per-slot call tuples bound for the step loop (the hot path).
+
+    The calls go to the FMI functions without ctypes ``argtypes``
+    (``FMUInstance.*_bare``) with prepared ctypes arguments. An input buffer
+    is filled by ``in_buf[:] = gather(view)``: an ``operator.itemgetter`` of
+    the source positions over a ctypes view of the value buffer, the cheapest
+    gather for a few values (``None``: the slot needs ``_gather``, for scaled
+    connections or delays that read a copy of the previous values).
+    """
 
     @staticmethod
-    def entry(slot: Slot):
+    def gather(slot: Slot, fast: bool):
+        if not fast or not len(slot.in_names):
+            return None
+        sources = [int(i) for i in slot.sources]
+        first = sources[0]
+        if sources == list(range(first, first + len(sources))):
+            return itemgetter(slice(first, first + len(sources)))   # a contiguous run: a list
+        return itemgetter(*sources) if len(sources) > 1 else itemgetter(slice(first, first + 1))
+
+    @staticmethod
+    def entry(slot: Slot, fast: bool):
         inst = slot.instance
         n_in = len(slot.in_names)
-        simple = slot.delayed is None and slot.scale is None
-        return (inst.component, inst.set_real_fn, slot.in_vrs, n_in, slot.in_buf,
-                slot.in_view, slot.sources, inst.get_real_fn, slot.out_vrs,
-                len(slot.out_names), slot.out_ptr, inst.do_step_fn, simple, slot)
+        n_out = len(slot.out_names)
+        return (inst.handle, inst.set_real_bare, slot.in_vrs, ctypes.c_size_t(n_in), slot.in_buf,
+                _Loop.gather(slot, fast), inst.get_real_bare, slot.out_vrs, ctypes.c_size_t(n_out),
+                slot.out_ptr, inst.do_step_bare, n_in, n_out, slot)
+
+
+def _view(values: np.ndarray):
+    """A ctypes array sharing ``values``' memory (indexing it gives Python floats)."""
+    return (ctypes.c_double * len(values)).from_buffer(values) if len(values) else None
+
+
+def _finite_sum(values: np.ndarray):
+    """A function returning the sum of ``values`` (NaN or infinite when one is):
+    ``sum(values.tolist())``, cheaper than ``values.sum()`` for a few dozen."""
+    tolist = memoryview(values).tolist
+    return lambda: sum(tolist())
 
 
 def _fail(slot: Slot, function: str, status: int):
@@ -252,9 +283,6 @@ class GaussSeidel(Algorithm):
     def __init__(self, wiring: Wiring, schedule: Schedule):
         super().__init__(wiring, schedule)
         slots = wiring.slots
-        self.phase1 = [_Loop.entry(slots[n]) for n in schedule.evaluation_order]
-        evaluated = set(schedule.evaluation_order)
-        self.phase2 = [(_Loop.entry(slots[n]), n in evaluated) for n in schedule.step_order]
         # A delayed connection needs a copy of the previous values only when its
         # start is evaluated before its end reads it. (The output of a
         # component that is not evaluated in phase 1 is from the previous step
@@ -266,30 +294,47 @@ class GaussSeidel(Algorithm):
             for c in schedule.delayed)
         self.previous = wiring.values.copy()
 
+        def fast(slot: Slot) -> bool:
+            # without a copy of the previous values a delayed input reads the
+            # value buffer like any other
+            return slot.scale is None and (slot.delayed is None or not self.needs_previous)
+
+        self.view = _view(wiring.values)
+        self.phase1 = [_Loop.entry(slots[n], fast(slots[n])) for n in schedule.evaluation_order]
+        evaluated = set(schedule.evaluation_order)
+        self.phase2 = [(_Loop.entry(slots[n], fast(slots[n])), n in evaluated)
+                       for n in schedule.step_order]
+
     def evaluate(self, previous) -> None:
         """Phase 1 at the current communication point."""
         values = self.values
-        take = values.take
-        for (c, set_real, ivr, n_in, ibuf, iview, src, get_real, ovr, n_out, optr,
-             _, simple, slot) in self.phase1:
+        view = self.view
+        for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
+             _, n_in, _, slot) in self.phase1:
             if n_in:
-                if simple:
-                    take(src, out=iview)
+                if gather is not None:
+                    ibuf[:] = gather(view)
                 else:
                     _gather(values, slot, previous)
-                status = set_real(c, ivr, n_in, ibuf)
+                status = set_real(c, ivr, n_in_c, ibuf)
                 if status > 1:
                     _fail(slot, "fmi2SetReal", status)
-            status = get_real(c, ovr, n_out, optr)
+            status = get_real(c, ovr, n_out_c, optr)
             if status > 1:
                 _fail(slot, "fmi2GetReal", status)
 
     def run(self, t0, h, k_start, k_stop, observe, stride, manipulate, last=True):
         values = self.values
-        take = values.take
+        view = self.view
+        finite_sum = _finite_sum(values)
         phase2 = self.phase2
-        previous = self.previous if self.needs_previous else values
+        needs_previous = self.needs_previous
+        previous = self.previous if needs_previous else values
         copyto = np.copyto
+        evaluate = self.evaluate
+        t_c = ctypes.c_double(t0)
+        h_c = ctypes.c_double(h)
+        true = ctypes.c_int(1)
         next_manipulation = manipulate(None)
         for k in range(k_start, k_stop):
             self.k = k
@@ -297,29 +342,30 @@ class GaussSeidel(Algorithm):
             if k == next_manipulation:
                 next_manipulation = manipulate(k)
             if k:
-                if self.needs_previous:
+                if needs_previous:
                     copyto(previous, values)
-                self.evaluate(previous)
-            total = values.sum()
+                evaluate(previous)
+            total = finite_sum()
             if total - total != 0.0:
                 self.check_finite()
             if k % stride == 0:
                 observe(k, t)
-            for (c, set_real, ivr, n_in, ibuf, iview, src, get_real, ovr, n_out, optr,
-                 do_step, simple, slot), evaluated in phase2:
+            t_c.value = t
+            for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
+                 do_step, n_in, n_out, slot), evaluated in phase2:
                 if not evaluated and n_in:
-                    if simple:
-                        take(src, out=iview)
+                    if gather is not None:
+                        ibuf[:] = gather(view)
                     else:
                         _gather(values, slot, previous)
-                    status = set_real(c, ivr, n_in, ibuf)
+                    status = set_real(c, ivr, n_in_c, ibuf)
                     if status > 1:
                         _fail(slot, "fmi2SetReal", status)
-                status = do_step(c, t, h, 1)
+                status = do_step(c, t_c, h_c, true)
                 if status > 1:
                     _fail(slot, "fmi2DoStep", status)
                 if not evaluated and n_out:
-                    status = get_real(c, ovr, n_out, optr)
+                    status = get_real(c, ovr, n_out_c, optr)
                     if status > 1:
                         _fail(slot, "fmi2GetReal", status)
         if not last:
@@ -328,9 +374,9 @@ class GaussSeidel(Algorithm):
         self.k = k = k_stop
         if k == next_manipulation:
             manipulate(k)
-        if self.needs_previous:
+        if needs_previous:
             copyto(previous, values)
-        self.evaluate(previous)
+        evaluate(previous)
         self.check_finite()
         if k % stride == 0:
             observe(k, t0 + k * h)
@@ -342,8 +388,9 @@ class Jacobi(Algorithm):
     def __init__(self, wiring: Wiring, schedule: Schedule, transformations: int = 0):
         super().__init__(wiring, schedule)
         slots = wiring.slots
-        self.entries = [_Loop.entry(slots[n]) for n in schedule.step_order]
+        self.entries = [_Loop.entry(slots[n], slots[n].scale is None) for n in schedule.step_order]
         self.snapshot = wiring.values.copy()
+        self.snapshot_view = _view(self.snapshot)
         #: initialisation rounds, as libcosim counts them: one per FMU and
         #: one per connection with a linear transformation
         self.rounds = len(slots) + transformations
@@ -373,9 +420,13 @@ class Jacobi(Algorithm):
     def run(self, t0, h, k_start, k_stop, observe, stride, manipulate, last=True):
         values = self.values
         snapshot = self.snapshot
-        take = snapshot.take
+        view = self.snapshot_view
+        finite_sum = _finite_sum(values)
         copyto = np.copyto
         entries = self.entries
+        t_c = ctypes.c_double(t0)
+        h_c = ctypes.c_double(h)
+        true = ctypes.c_int(1)
         next_manipulation = manipulate(None)
         if k_start == 0:
             observe(0, t0)
@@ -385,24 +436,25 @@ class Jacobi(Algorithm):
             if k == next_manipulation:
                 next_manipulation = manipulate(k)
             copyto(snapshot, values)
-            for (c, set_real, ivr, n_in, ibuf, iview, src, get_real, ovr, n_out, optr,
-                 do_step, simple, slot) in entries:
+            t_c.value = t
+            for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
+                 do_step, n_in, n_out, slot) in entries:
                 if n_in:
-                    if simple:
-                        take(src, out=iview)
+                    if gather is not None:
+                        ibuf[:] = gather(view)
                     else:
                         _gather(snapshot, slot, None)
-                    status = set_real(c, ivr, n_in, ibuf)
+                    status = set_real(c, ivr, n_in_c, ibuf)
                     if status > 1:
                         _fail(slot, "fmi2SetReal", status)
-                status = do_step(c, t, h, 1)
+                status = do_step(c, t_c, h_c, true)
                 if status > 1:
                     _fail(slot, "fmi2DoStep", status)
                 if n_out:
-                    status = get_real(c, ovr, n_out, optr)
+                    status = get_real(c, ovr, n_out_c, optr)
                     if status > 1:
                         _fail(slot, "fmi2GetReal", status)
-            total = values.sum()
+            total = finite_sum()
             if total - total != 0.0:
                 self.check_finite()
             if (k + 1) % stride == 0:

@@ -104,6 +104,17 @@ class FMUInstance:
         self.set_real_fn = dll.fmi2SetReal
         self.get_real_fn = dll.fmi2GetReal
         self.do_step_fn = dll.fmi2DoStep
+        # The same three functions without ctypes ``argtypes``, for the step
+        # loop: called with prepared ctypes objects (``handle``, value
+        # reference and value arrays, ``c_size_t`` counts, ``c_double`` times)
+        # they skip ctypes' per-argument conversion, about 1 µs per call.
+        bare = ctypes.CDLL(dll._name, handle=dll._handle)
+        self.handle = ctypes.c_void_p(self.component)
+        self.set_real_bare = bare.fmi2SetReal
+        self.get_real_bare = bare.fmi2GetReal
+        self.do_step_bare = bare.fmi2DoStep
+        for function in (self.set_real_bare, self.get_real_bare, self.do_step_bare):
+            function.restype = ctypes.c_int
 
     # -- logging ---------------------------------------------------------------
     def _on_log(self, status, category, message):

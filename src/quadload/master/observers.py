@@ -61,13 +61,22 @@ class _Columns(Observer):
         self._values = values
         self._block = np.empty((BLOCK_ROWS, len(wanted) + 1))
         self._row = 0
+        # per sample: one row assignment (views prepared here, a fancy-index
+        # copy only for a selection of columns)
+        self._times = self._block[:, 0]
+        self._rows = self._block[:, 1:]
+        everything = np.array_equal(self._index, np.arange(len(values)))
+        self._source = values if everything else None
 
     def sample(self, time):
-        row = self._block[self._row]
-        row[0] = time
-        np.take(self._values, self._index, out=row[1:])
-        self._row += 1
-        if self._row == BLOCK_ROWS:
+        r = self._row
+        self._times[r] = time
+        if self._source is not None:
+            self._rows[r] = self._source
+        else:
+            self._values.take(self._index, out=self._rows[r])
+        self._row = r = r + 1
+        if r == BLOCK_ROWS:
             self._flush(self._block)
             self._row = 0
 
