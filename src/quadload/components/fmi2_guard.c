@@ -25,6 +25,8 @@
  *     [doStep] PyObject_CallMethod" plus the exception's repr on a second line;
  *     the guard logs it as one line "ValueError: l must be > 0 m" with status
  *     fmi2Error.
+ *  5. pythonfmu releases its Python state twice at process exit (see
+ *     release_python_state_at_exit): the guard releases it once, first.
  *
  * Nothing else changes: arguments, values and other log messages pass through.
  */
@@ -113,6 +115,31 @@ static void guard_logger(fmi2ComponentEnvironment env, fmi2String instanceName, 
     g->callbacks->logger(g->callbacks->componentEnvironment, instanceName, status, category, "%s", text);
 }
 
+/* 5. pythonfmu's export library keeps its Python state in a static
+ *    std::shared_ptr, destroyed by the C++ exit handlers, and resets the same
+ *    shared_ptr again in an ELF destructor (finalizePythonInterpreter), which
+ *    runs later: the state is released twice at process exit, which corrupts
+ *    the heap now and then ("corrupted double-linked list", SIGABRT after the
+ *    results were written). The guard releases it once, first: an exit
+ *    handler registered after the library was loaded runs before its C++
+ *    exit handlers, and calls finalizePythonInterpreter; the later calls then
+ *    find an empty pointer. The guard pins itself (RTLD_NODELETE) so that the
+ *    handler runs at exit only, never when a host unloads one FMU while
+ *    others still use the interpreter. */
+static void (*inner_finalize)(void) = NULL;
+
+static void release_python_state(void) {
+    if (inner_finalize) inner_finalize();
+}
+
+static void release_python_state_at_exit(const char *self) {
+    void (*finalize)(void) = (void (*)(void))dlsym(inner_handle, "finalizePythonInterpreter");
+    if (!finalize || inner_finalize) return;
+    if (!dlopen(self, RTLD_NOW | RTLD_NOLOAD | RTLD_NODELETE)) return;
+    inner_finalize = finalize;
+    atexit(release_python_state);
+}
+
 static int load_inner(void) {
     Dl_info info;
     char path[4096];
@@ -145,6 +172,7 @@ static int load_inner(void) {
     }
     FUNCTIONS(RESOLVE)
 #undef RESOLVE
+    release_python_state_at_exit(info.dli_fname);
     return 1;
 }
 
