@@ -82,7 +82,7 @@ def test_every_run_completed_except_sweep_points_that_lose_the_cable(paper):
     for key, run in results["runs"].items():
         if not run["complete"]:
             assert C.is_sweep(key), (key, run["error"])
-            assert "cable tension" in run["error"]
+            assert "slack" in run["error"]
     assert results["failed_runs"] == {}
 
 

@@ -307,8 +307,8 @@ _CAUSE_ZVDD_SWING = ("the shaper wiring and the lost Table 1 values: shaping the
                      "our PD loop gentler than the paper's (its swing is 0.047 rad); shaping fx "
                      "swings more but overshoots")
 _CAUSE_RESIDUAL_WINDOW = ("the measuring window: the paper does not say where it measures its "
-                          "residual; after t_s our ZVDD payload is still swinging out, by the "
-                          "last 5 s it is below 1e-6 rad")
+                          "residual; after t_s our ZVDD payload is still swinging out, over the "
+                          "last 5 s it is far inside the paper's bound (next row)")
 _CAUSE_ALTITUDE = ("a lost Table 1 value: with kpz = 4 and M = 1 kg the error is "
                    "g Δm / (kpz (M + m)) = 0.16 / 0.33 m; the paper's 0.02 / 0.04 m imply "
                    "kpz (M + m) ≈ 49 N/m, i.e. a heavier quadrotor (M ≈ 11.8 kg) or a stiffer "

@@ -140,7 +140,6 @@ def _relative(ours: Optional[float], ref: Optional[float]) -> Optional[float]:
 def _references(case, result: np.ndarray, metrics, substeps: int) -> Dict[str, object]:
     """The implementation check and the co-simulation error of one run."""
     from ..analysis import monolithic
-    from ..analysis.metrics import metrics_from_result
     started = time.perf_counter()
     fixed = monolithic.simulate_fixed_step(case, substeps=substeps)
     implementation = max(float(np.max(np.abs(result[n] - fixed[n]))) for n in COMPARED)
@@ -152,7 +151,8 @@ def _references(case, result: np.ndarray, metrics, substeps: int) -> Dict[str, o
     else:
         ref = monolithic.simulate_continuous(case, rtol=REFERENCE_RTOL, atol=REFERENCE_ATOL)
         kind = "continuous-time closed loop"
-    ref_metrics = metrics_from_result(ref, last=LAST)
+    shaped_fx = case.shaper is not None and case.shaper.position == "fx"
+    ref_metrics = measure(ref, "shaper.y" if shaped_fx else "horizontal.fx")
     return {
         "implementation_max_abs": implementation,
         "kind": kind,
@@ -165,10 +165,19 @@ def _references(case, result: np.ndarray, metrics, substeps: int) -> Dict[str, o
 
 def execute(spec: C.RunSpec, step: float, archive: str) -> Dict[str, object]:
     """Run ``spec`` from the archive ``archive`` (and its references)."""
+    started = time.perf_counter()
+    out: Dict[str, object] = {"key": spec.key, "step": step, "metrics": None, "trace": None,
+                              "reference": None}
+    try:
+        _execute(spec, step, archive, out)
+    finally:
+        out["wall"] = time.perf_counter() - started
+    return out
+
+
+def _execute(spec: C.RunSpec, step: float, archive: str, out: Dict[str, object]) -> None:
     from ..master.execution import RunOptions, load_model_descriptions, run_system
     from ..ssp.reader import open_system_structure
-    started = time.perf_counter()
-    out: Dict[str, object] = {"key": spec.key, "step": step}
     with open_system_structure(Path(archive), parameter_set=spec.parameter_set) as system:
         stop = spec.stop_time if spec.stop_time is not None else system.experiment.stop_time
         out["stop_time"] = stop
@@ -181,18 +190,14 @@ def execute(spec: C.RunSpec, step: float, archive: str) -> Dict[str, object]:
         out["cosim_wall"] = run.wall_time
         result = run.result
         if result is None or len(result) < 2:
-            out["metrics"], out["trace"], out["reference"] = None, None, None
-            return out
+            return
         out["metrics"] = measure(result, applied_fx)
         out["trace"] = _trace(result, applied_fx, step)
-        out["reference"] = None
         if spec.reference and run.complete:
             mds = load_model_descriptions(system)
             case = C.monolithic_case(system, mds, spec.assignments, step, stop)
             substeps = int(C.effective_values(system, mds, spec.assignments)["plant"]["substeps"])
             out["reference"] = _references(case, result, out["metrics"], substeps)
-    out["wall"] = time.perf_counter() - started
-    return out
 
 
 # -- all runs -------------------------------------------------------------------------
@@ -423,7 +428,8 @@ def _alternatives(outcomes, specs) -> List[Dict[str, object]]:
                     entry[f"deviation_{name}"] = paper.deviation(x) if paper else None
                 quantities[q] = entry
             pairs.append({"default": default, "alternative": other,
-                          "case": specs[default].label, "alternative_case": specs[other].label,
+                          "case": f"{specs[default].label} ({default})",
+                          "alternative_case": specs[other].label,
                           "quantities": quantities})
         out.append({"key": alt.key, "title": alt.title, "note": alt.note, "pairs": pairs})
     return out

@@ -21,6 +21,11 @@ def num(x: Optional[float]) -> str:
     return text[:-1] if text.endswith(".") else text
 
 
+def ms(step: float) -> str:
+    """A communication step in milliseconds."""
+    return f"{1000 * step:g} ms"
+
+
 def pct(x: Optional[float], digits: int = 1) -> str:
     if x is None:
         return "—"
@@ -145,7 +150,8 @@ def _limits(limits: Dict[str, object], labels: Dict[str, str]) -> List[str]:
               f"{_extreme(sw['min_cable_tension'], 'N', labels)} and the largest |θ| "
               f"{_extreme(sw['max_abs_theta'], 'rad', labels)}."]
     if limits["failed"]:
-        lines += [" Runs that left the model's validity:", ""]
+        lines[-1] += " Runs that left the model's validity:"
+        lines += [""]
         lines += [f"- {f['case']} ({f['run']}): stopped at t = {num(f['failed_at'])} s — {f['error']}"
                   for f in limits["failed"]]
     return lines + [""]
@@ -160,10 +166,9 @@ def _point(p: Dict[str, object]) -> str:
 def _sweep(sweep: Dict[str, object], figure: Optional[str], step: float) -> List[str]:
     lines = ["### k_λ: settling time against swing", "",
              f"The SMC's poles sit at −k_λ √(g/l) (triple). Sweeping k_λ over "
-             f"{', '.join(f'{k:g}' for k in sweep['k_lambda'])} (step {num(step)} s, see Numerics) "
+             f"{', '.join(f'{k:g}' for k in sweep['k_lambda'])} (step {ms(step)}, see Numerics) "
              "shows the trade-off the paper's two choices (k_λ = 1 and 0.5) sit on: slower poles "
-             "swing less and settle later, until the poles are so slow that settling takes longer "
-             "again (or, at the fast end, the loop loses its margin).", ""]
+             "swing less and settle later.", ""]
     header = ["k_λ"] + [f"l = {c['l']:g} m, m = {c['m']:g}: t_s [s] / max |α| [rad]"
                         for c in sweep["curves"]]
     rows = [[f"{k:g}"] + [_point(c["points"][i]) for c in sweep["curves"]]
@@ -219,18 +224,31 @@ def _residuals(res: Dict[str, object], figures: Dict[str, str]) -> List[str]:
     rob = res["robustness"]
     z = {r["omega_error"]: r for r in rob if r["controller"] == "zvdd"}
     s = {r["omega_error"]: r for r in rob if r["controller"] == "smc"}
+    worst_zvdd = max(z[e]["residual_alpha_last"] for e in (-0.3, 0.3))
+    best_smc = min(s[e]["residual_alpha_last"] for e in (-0.3, 0.0, 0.3))
+    swing = {c: {e: (r[e]["max_abs_alpha"] - r[0.0]["max_abs_alpha"]) / r[0.0]["max_abs_alpha"]
+                 for e in (-0.3, 0.3)} for c, r in (("zvdd", z), ("smc", s))}
+    cured_text = ""
+    if cured:
+        cured_text = (f" With a boundary layer φ = {cured[0]['phi']:g} the SMC's residual "
+                      f"({num(cured[0]['residual_alpha_last'])} rad) is below even the tuned "
+                      "shaper's.")
     lines += [f"- **ZVDD**: feedforward; it cancels the pendulum mode it was designed for. With the "
               f"design ω = √(g/l) its residual (last 5 s) is {num(z[0.0]['residual_alpha_last'])} rad; "
               f"with ω 30 % low {num(z[-0.3]['residual_alpha_last'])} rad, 30 % high "
-              f"{num(z[0.3]['residual_alpha_last'])} rad, and the max swing grows from "
-              f"{num(z[0.0]['max_abs_alpha'])} to {num(z[0.3]['max_abs_alpha'])} rad at +30 %. "
-              "The slow PD loop (poles at −1) hardly excites the 4.4 rad/s mode in the first place, "
-              "so even the mistuned shaper leaves little.",
+              f"{num(z[0.3]['residual_alpha_last'])} rad. The slow PD loop behind it (poles at −1) "
+              "hardly excites the 4.4 rad/s mode in the first place.",
               f"- **SMC designed for the same wrong ω** (its model cable length l = g/ω²): residual "
               f"{num(s[-0.3]['residual_alpha_last'])} / {num(s[0.0]['residual_alpha_last'])} / "
-              f"{num(s[0.3]['residual_alpha_last'])} rad at −30 / 0 / +30 % — its residual is its "
-              "chatter, whatever ω it assumes: feedback needs no accurate ω, the paper's argument. "
-              "The mistuned SMC's transient changes, though (see the table).", ""]
+              f"{num(s[0.3]['residual_alpha_last'])} rad at −30 / 0 / +30 %: its residual is its "
+              "chatter, whatever ω it assumes.",
+              f"- So the paper's argument (feedforward shaping needs a known ω, feedback does not) "
+              f"shows here in the direction of the residual, not in its size: even 30 % off, the "
+              f"shaper leaves {num(best_smc / worst_zvdd)}× less residual swing than the SMC's "
+              f"chatter.{cured_text} The transient suffers from a wrong ω in both: at −30 / +30 % "
+              f"the max swing changes by {pct(swing['zvdd'][-0.3], 0)} / {pct(swing['zvdd'][0.3], 0)} "
+              f"for the shaper and by {pct(swing['smc'][-0.3], 0)} / {pct(swing['smc'][0.3], 0)} for "
+              "the SMC (whose pole placement moves with its ω).", ""]
     lines += _table(("controller", "ω error", "residual |α| last 5 s [rad]",
                      "residual |α| after t_s [rad]", "max |α| [rad]", "t_s [s]"),
                     ((("ZVDD on x_ref" if r["controller"] == "zvdd" else "SMC k_λ = 0.5"),
@@ -261,12 +279,12 @@ def _numerics(results: Dict[str, object]) -> List[str]:
              f"(quadload.analysis.monolithic.simulate_fixed_step: the same Gauss–Seidel sequence and "
              f"RK4 step, without FMI) to {num(n['implementation_max_abs'])} in x, z, α and θ.",
              f"- Co-simulation error: against the continuous-time closed loop (no hold, no delay) "
-             f"the {num(settings['step'])} s co-simulation differs by at most "
+             f"the {ms(settings['step'])} co-simulation differs by at most "
              f"{num(n['cosim_max_abs']['x'])} m in x, {num(n['cosim_max_abs']['z'])} m in z and "
              f"{num(n['cosim_max_abs']['alpha'])} rad in α over all table cases; the per-case "
              "relative errors of t_s and max |α| are in the tables' \"co-sim error\" column.",
-             f"- The k_λ sweep runs at {num(settings['sweep_step'])} s. At the sweep points that "
-             f"coincide with a table case (at {num(settings['step'])} s) t_s and max |α| differ "
+             f"- The k_λ sweep and the alternatives run at {ms(settings['sweep_step'])}. At the sweep "
+             f"points that coincide with a table case (at {ms(settings['step'])}) t_s and max |α| differ "
              f"by at most {pct(sc['max_abs_relative'], 3)} "
              f"({'< 1 %: the coarser step does not change the conclusions' if sc['max_abs_relative'] < 0.01 else 'MORE than 1 %'}).",
              ""]
@@ -333,9 +351,9 @@ def render(results: Dict[str, object], figures: Dict[str, str], timings: Dict[st
     lines = ["# Reproduction of the paper's simulations", "",
              "Generated by `quadload paper`: every experiment of the paper run through the shipped "
              "SSP scenarios (ssp/) and the FMU co-simulation master, Gauss–Seidel with the paper's "
-             f"sequencing, communication step {num(settings['step'])} s. The model and the "
-             "reconstructed laws and parameters are /work/shared/spec/MODEL.md's (the paper lost its "
-             "equations and Table 1). Metrics (MODEL.md §7): settling time = first time after "
+             f"sequencing, communication step {ms(settings['step'])}. The model and the "
+             "reconstructed laws and parameters are those of the project's model contract, MODEL.md "
+             "(the paper lost its equations and Table 1). Metrics (MODEL.md §7): settling time = first time after "
              "which |x − x_ref| stays within 2 % of the step; residual swing = max |α| after t_s and "
              "over the last 5 s. **deviation** = (ours − paper)/paper (0 inside a range or under a "
              f"bound); numbers off by more than {100 * settings['tolerance']:.0f} % are marked and "
@@ -379,7 +397,7 @@ def render(results: Dict[str, object], figures: Dict[str, str], timings: Dict[st
     lines += ["## Alternative reconstructions", "",
               "Defaults are MODEL.md's and are not tuned to hide a deviation; these reconstructions "
               "match some of the paper's numbers better and are shown side by side. They run at "
-              f"the sweep's step ({num(settings['sweep_step'])} s), which moves settling times "
+              f"the sweep's step ({ms(settings['sweep_step'])}), which moves settling times "
               "and swings by far less than 1 % (see Numerics).", ""]
     for alt in results["alternatives"]:
         lines += _alternative(alt)
