@@ -309,3 +309,46 @@ def test_report_draws_heat_maps_and_the_trade_off(tmp_path, fmu_paths):
                      "--report"]) == 0
     assert (tmp_path / "r_heatmap.png").stat().st_size > 0
     assert (tmp_path / "r_tradeoff.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_a_dying_co_simulation_process_is_recorded_as_crashed_and_retried(tmp_path, fmu_paths):
+    import os
+    import signal
+    import threading
+    import time
+
+    from quadload.experiments import sweep_task
+    from quadload.scenarios import resolve
+    archive = str(resolve("smc_step"))
+    task = {"id": "p", "digest": "d", "parameter_set": None, "assignments": [], "stop_time": 20.0,
+            "step": None, "algorithm": None, "metrics": ["max_abs_alpha"]}
+    row = {}
+    thread = threading.Thread(target=lambda: row.update(sweep_task.run_point_isolated(task, archive)))
+    thread.start()
+    while sweep_task._child is None:
+        time.sleep(0.05)
+    time.sleep(1.0)
+    os.kill(sweep_task._child.proc.pid, signal.SIGKILL)     # an FMU that takes the process down
+    thread.join()
+    assert row["status"] == "crashed" and "signal 9" in row["error"] and row["max_abs_alpha"] is None
+    # the next point gets a new process
+    short = dict(task, stop_time=0.2)
+    again = sweep_task.run_point_isolated(short, archive)
+    direct = sweep_task.run_point(short, archive)
+    assert again["status"] == "ok" and again["max_abs_alpha"] == direct["max_abs_alpha"]
+    sweep_task._child.close()
+    sweep_task._child = None
+
+    # a crashed row is not done: resuming runs it again
+    spec = load_spec(write(tmp_path, SMALL.replace("stop_time: 2", "stop_time: 0.1")))
+    out = tmp_path / "r.parquet"
+    run_sweep(spec, out, workers=0, progress=False)
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+    table = pq.read_table(out)
+    status = table.column("status").to_pylist()
+    status[3] = "crashed"
+    pq.write_table(table.set_column(table.column_names.index("status"), "status",
+                                    pa.array(status)), out)
+    resumed = run_sweep(spec, out, workers=0, progress=False)
+    assert resumed.skipped == 8 and resumed.counts == {"ok": 9}

@@ -8,11 +8,14 @@ points run on a ``dask.distributed`` ``LocalCluster`` with ``N`` worker
 processes of one thread each (default: one per core); ``--scheduler``
 connects to an existing cluster instead and changes nothing else;
 ``--workers 0`` runs the points one after the other in this process
-(no Dask). One task is one co-simulation in a worker process (pythonfmu FMUs
-are not thread-safe: one FMU set per process). The workers must be able to
-import the same quadload (``pip install quadload[sweep]``, or the source
-checkout, on every worker machine); the scenario archives are sent to them,
-so they need no shared file system.
+(no Dask; for small sweeps and debugging). One task is one co-simulation,
+run by the worker's co-simulation child process (pythonfmu FMUs are not
+thread-safe: one FMU set per process; the child is replaced every few
+hundred runs, see ``sweep_task``). The workers must be able to import the
+same quadload version (``pip install 'quadload[sweep]'``, or the source
+checkout, on every worker machine, with the same Python); the scenario
+archives are sent to them by a worker plugin, so they need no shared file
+system.
 
 Results: one row per point (``quadload.experiments.sweep_results``), written
 atomically every few seconds and at the end (also on Ctrl-C), so running the
@@ -24,21 +27,18 @@ on. ``--report`` draws heat maps over (l, m) and the k_lambda trade-off
 from __future__ import annotations
 
 import hashlib
-import logging
-import math
-import os
 import sys
 import time
 from collections import Counter
 from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Dict, Iterator, List, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple
 
 from ..errors import QuadloadError
 from .sweep_results import Results
 from .sweep_spec import Point, SpecError, SweepSpec, check_output, load_spec
-from .sweep_task import CRASHED, DONE, ERROR, FAILED, OK, run_point, worker_info
+from .sweep_task import CRASHED, ERROR, FAILED, OK, run_point
 
 #: Rewrite the results file at most this often while a sweep runs [s].
 FLUSH_INTERVAL = 10.0
@@ -168,74 +168,6 @@ def run_serial(jobs: Sequence[Job], archives: Dict[str, Archive], on_row: OnRow)
         on_row(point, run_point(task, paths[task["digest"]]))
 
 
-def start_client(scheduler: Optional[str], workers: Optional[int], stack: ExitStack):
-    """A Dask client: on ``scheduler``, or on a new LocalCluster of ``workers``
-    single-threaded worker processes."""
-    try:
-        from distributed import Client, LocalCluster
-    except ImportError:
-        raise QuadloadError("quadload sweep needs dask.distributed (pip install quadload[sweep])",
-                            "sweep") from None
-    if scheduler:
-        try:
-            client = stack.enter_context(Client(scheduler, timeout="20s"))
-        except (OSError, TimeoutError) as exc:
-            raise QuadloadError(f"cannot connect to the Dask scheduler: {exc}", scheduler) from None
-        try:
-            client.wait_for_workers(1, timeout=60)
-        except TimeoutError:
-            raise QuadloadError("the scheduler has no workers (waited 60 s)", scheduler) from None
-    else:
-        n = workers if workers is not None else (os.cpu_count() or 1)
-        cluster = stack.enter_context(LocalCluster(
-            n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-            silence_logs=logging.ERROR))
-        client = stack.enter_context(Client(cluster))
-    return client
-
-
-def check_workers(client, where: str) -> int:
-    """Every worker imports the same quadload; returns the number of workers."""
-    import quadload
-    try:
-        infos = client.run(worker_info)
-    except Exception as exc:
-        raise QuadloadError(f"the workers cannot run quadload ({type(exc).__name__}: "
-                            f"{str(exc).splitlines()[0] if str(exc) else ''}); install it on every "
-                            "worker", where) from None
-    for address, info in infos.items():
-        if info["quadload"] != quadload.__version__:
-            raise QuadloadError(f"worker {address} runs quadload {info['quadload']}, this client "
-                                f"{quadload.__version__}", where)
-    return len(infos)
-
-
-def run_dask(client, jobs: Sequence[Job], archives: Dict[str, Archive], on_row: OnRow) -> None:
-    """Every point as a task on ``client``'s cluster; rows arrive as tasks finish."""
-    from distributed import as_completed
-    blobs = {}
-    for a in archives.values():
-        if a.digest not in blobs:
-            blobs[a.digest] = client.scatter(a.data, hash=False)
-    futures = {}
-    for point, task in jobs:
-        fut = client.submit(run_point, task, blobs[task["digest"]], key=f"quadload-sweep-{point.id}",
-                            pure=False)
-        futures[fut] = point
-    try:
-        for fut in as_completed(list(futures)):
-            point = futures.pop(fut)
-            if fut.status == "finished":
-                row = fut.result()
-            else:
-                row = _crashed(point, fut.exception())
-            fut.release()
-            on_row(point, row)
-    finally:
-        if futures:
-            client.cancel(list(futures))
-
-
 # -- the sweep ---------------------------------------------------------------------------
 
 def run_sweep(spec: SweepSpec, out: Optional[Path] = None, scheduler: Optional[str] = None,
@@ -271,16 +203,10 @@ def run_sweep(spec: SweepSpec, out: Optional[Path] = None, scheduler: Optional[s
                 last_flush[0] = time.monotonic()
 
         try:
-            if client is not None:
-                n_workers = check_workers(client, "sweep")
-                run_dask(client, jobs, archives, on_row)
-            elif workers == 0 and not scheduler:
+            if workers == 0 and not scheduler and client is None:
                 run_serial(jobs, archives, on_row)
             else:
-                with ExitStack() as stack:
-                    c = start_client(scheduler, workers, stack)
-                    n_workers = check_workers(c, scheduler or "LocalCluster")
-                    run_dask(c, jobs, archives, on_row)
+                n_workers = _run_on_dask(client, scheduler, workers, jobs, archives, on_row)
         finally:
             if bar is not None:
                 bar.close()
@@ -291,6 +217,21 @@ def run_sweep(spec: SweepSpec, out: Optional[Path] = None, scheduler: Optional[s
     counts = Counter(r["status"] for r in results.rows.values())
     return SweepOutcome(path=out, total=len(points), skipped=skipped, counts=dict(counts),
                         elapsed=time.perf_counter() - started, results=results, workers=n_workers)
+
+
+def _run_on_dask(client, scheduler, workers, jobs, archives, on_row) -> int:
+    try:
+        from . import sweep_dask
+    except ImportError:
+        raise QuadloadError("quadload sweep needs dask.distributed (pip install quadload[sweep]); "
+                            "--workers 0 runs without it", "sweep") from None
+    blobs = {a.digest: a.data for a in archives.values()}
+    with ExitStack() as stack:
+        if client is None:
+            client = sweep_dask.start_client(scheduler, workers, stack)
+        n = sweep_dask.check_workers(client, scheduler or "LocalCluster")
+        sweep_dask.run_tasks(client, jobs, blobs, on_row, _crashed)
+    return n
 
 
 def _count(results: Results, status: str) -> int:

@@ -3,8 +3,9 @@
 * heat maps: one panel per (metric, controller) over two grid variables
   (``l`` and ``m`` by default: the variables whose targets include
   ``plant.l`` and ``plant.m``), one colour scale per metric so controllers
-  compare at a glance; a failed point is a red ``×``, a run that never
-  settles is ``n/s`` on grey;
+  compare at a glance (logarithmic when the values span more than 1.5
+  decades); a failed point is a red ``×``, a run that never settles is
+  ``n/s`` on grey; ``report.heatmap.mark`` outlines a cell (the nominal design);
 * trade-off: settling time against max |α| as ``k_lambda`` varies (the
   variable whose targets include ``horizontal.k_lambda``), one curve per
   value of a grouping variable, with the metrics against ``k_lambda`` beside it.
@@ -110,11 +111,15 @@ def _numeric(v) -> float:
 
 
 def plot_heatmaps(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path,
-                  x: str, y: str, metrics: Sequence[str], title: str = "") -> Path:
+                  x: str, y: str, metrics: Sequence[str], title: str = "",
+                  mark: Optional[Tuple[Any, Any]] = None) -> Path:
     """Heat maps of ``metrics`` over ``x`` × ``y``, one column per controller.
-    Points with other variables differing are averaged (e.g. Monte-Carlo samples)."""
+    Points with other variables differing are averaged (e.g. Monte-Carlo samples);
+    ``mark`` = ``(x, y)`` outlines one cell (the nominal design, say)."""
     import matplotlib
     matplotlib.use("Agg")
+    import matplotlib.colors  # noqa: F401
+    import matplotlib.patches  # noqa: F401
     import matplotlib.pyplot as plt
 
     controllers = [c for c in spec.controllers if any(r["controller"] == c for r in rows)]
@@ -154,11 +159,14 @@ def plot_heatmaps(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path,
         if vmin == vmax:
             vmin, vmax = vmin - 0.5 * abs(vmin or 1.0), vmax + 0.5 * abs(vmax or 1.0)
         cmap = matplotlib.colormaps["viridis"].with_extremes(bad="#d9d9d9")
+        # values over more than 1.5 decades: a log scale, so the small ones still differ
+        log = vmin > 0 and vmax / vmin > 30
+        norm = (matplotlib.colors.LogNorm if log else matplotlib.colors.Normalize)(vmin=vmin, vmax=vmax)
         mesh = None
         for ci, c in enumerate(controllers):
             ax = axes[mi][ci]
             mean, failed, unsettled = grids[c]
-            mesh = ax.pcolormesh(np.ma.masked_invalid(mean), cmap=cmap, vmin=vmin, vmax=vmax,
+            mesh = ax.pcolormesh(np.ma.masked_invalid(mean), cmap=cmap, norm=norm,
                                  edgecolors="white", linewidth=0.5)
             annotate = len(xs) <= 12 and len(ys) <= 12
             for j in range(len(ys)):
@@ -171,11 +179,14 @@ def plot_heatmaps(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path,
                                 fontsize=7)
                     elif annotate and np.isfinite(mean[j, i]):
                         v = mean[j, i]
-                        light = (v - vmin) / (vmax - vmin) < 0.55
+                        light = float(norm(v)) < 0.55
                         ax.text(i + 0.5, j + 0.5, _fmt(v), ha="center", va="center", fontsize=6.5,
                                 color="white" if light else "black")
-            ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:g}" for v in xs], fontsize=7)
-            ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:g}" for v in ys], fontsize=7)
+            ax.set_xticks(np.arange(len(xs)) + 0.5, [f"{v:.3g}" for v in xs], fontsize=7)
+            ax.set_yticks(np.arange(len(ys)) + 0.5, [f"{v:.3g}" for v in ys], fontsize=7)
+            if mark is not None and mark[0] in ix and mark[1] in iy:
+                ax.add_patch(matplotlib.patches.Rectangle((ix[mark[0]], iy[mark[1]]), 1, 1, fill=False,
+                                                          edgecolor="#e74c3c", linewidth=1.6))
             if mi == 0:
                 ax.set_title(c, fontsize=10)
             if mi == len(metrics) - 1:
@@ -184,7 +195,7 @@ def plot_heatmaps(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path,
                 ax.set_ylabel(_label(spec, y), fontsize=8)
         cb = fig.colorbar(mesh, ax=list(axes[mi]), shrink=0.9, pad=0.01)
         cb.set_label(LABELS.get(metric, metric), fontsize=8)
-        cb.ax.tick_params(labelsize=7)
+        cb.ax.tick_params(labelsize=7, which="both")
     fig.suptitle(title or spec.name, fontsize=10)
     try:
         return _save(fig, path)
@@ -248,8 +259,9 @@ def write_report(spec: SweepSpec, rows: Sequence[Dict[str, Any]], results_path: 
     h = heatmap_config(spec)
     if h is not None and rows:
         if h["x"] in spec.grid and h["y"] in spec.grid:
+            mark = h.get("mark")
             written.append(plot_heatmaps(spec, rows, Path(f"{stem}_heatmap.png"), h["x"], h["y"],
-                                         h["metrics"]))
+                                         h["metrics"], mark=(mark[h["x"]], mark[h["y"]]) if mark else None))
     t = tradeoff_config(spec)
     if t is not None and rows:
         written.append(plot_tradeoff(spec, rows, Path(f"{stem}_tradeoff.png"), t["variable"], t["x"],

@@ -32,7 +32,7 @@ A specification (every key but ``controllers``/``scenario`` and one of
     algorithm: gauss-seidel
     output: out/sweeps/robustness_map.parquet   # .parquet or .csv
     report:                              # what ``--report`` draws (default: guessed)
-      heatmap: {x: l, y: m, metrics: [settling_time_x, max_abs_alpha]}
+      heatmap: {x: l, y: m, metrics: [settling_time_x, max_abs_alpha], mark: {l: 1.0, m: 0.4}}
       tradeoff: {variable: k_lambda, x: settling_time_x, y: max_abs_alpha, group: l}
 
 A variable whose name is ``component.variable`` needs no targets (it is its
@@ -647,12 +647,15 @@ def _report(value, spec: SweepSpec, r: _Reader) -> Dict[str, Dict[str, Any]]:
         return v
 
     if "heatmap" in value:
-        h = r.mapping(value["heatmap"], "report.heatmap", ("x", "y", "metrics"), required=("x", "y"))
+        h = r.mapping(value["heatmap"], "report.heatmap", ("x", "y", "metrics", "mark"), required=("x", "y"))
         ms = h.get("metrics", [m for m in ("settling_time_x", "max_abs_alpha") if m in spec.metrics])
         if not isinstance(ms, list) or not ms:
             raise r.fail("report.heatmap.metrics", "must be a non-empty list of metric names")
         out["heatmap"] = {"x": variable(h["x"], "report.heatmap.x"), "y": variable(h["y"], "report.heatmap.y"),
                           "metrics": [metric(m, f"report.heatmap.metrics[{i}]") for i, m in enumerate(ms)]}
+        if "mark" in h:
+            mark = r.mapping(h["mark"], "report.heatmap.mark", (h["x"], h["y"]), required=(h["x"], h["y"]))
+            out["heatmap"]["mark"] = {k: r.scalar(v, f"report.heatmap.mark.{k}") for k, v in mark.items()}
     if "tradeoff" in value:
         t = r.mapping(value["tradeoff"], "report.tradeoff", ("variable", "x", "y", "group"),
                       required=("variable",))
