@@ -78,24 +78,35 @@ def _require_pythonfmu():
     return pythonfmu, FmuBuilder
 
 
-def source_digest(model_name: str) -> str:
+def entry_script(model_name: str, script: Optional[os.PathLike] = None) -> Path:
+    """The pythonfmu entry script of ``model_name``: ``script`` if given (any
+    slave script whose module name is unique in the process, e.g. a test
+    fixture), else the module of ``quadload.components`` for that model."""
+    if script is not None:
+        return Path(script).resolve()
+    return paths.PACKAGE_DIR / "components" / f"{ENTRY_SCRIPTS[model_name]}.py"
+
+
+def source_digest(model_name: str, script: Optional[os.PathLike] = None) -> str:
     """Digest of everything that goes into the FMU ``model_name``."""
     pythonfmu, _ = _require_pythonfmu()
-    script = paths.PACKAGE_DIR / "components" / f"{ENTRY_SCRIPTS[model_name]}.py"
+    script = entry_script(model_name, script)
     h = hashlib.sha256()
     for part in (model_name, __version__, pythonfmu.__version__, sysconfig.get_python_version(),
                  sys.platform):
         h.update(part.encode() + b"\0")
     h.update(" ".join(_guard_command(Path("guard.so"))).encode() + b"\0")
     for path in [script, Path(__file__).resolve(), GUARD_SOURCE, *_embedded_files()]:
-        h.update(str(path.relative_to(paths.PACKAGE_DIR)).encode() + b"\0")
+        label = path.relative_to(paths.PACKAGE_DIR) if path.is_relative_to(paths.PACKAGE_DIR) \
+            else path.name
+        h.update(str(label).encode() + b"\0")
         h.update(path.read_bytes() + b"\0")
     return h.hexdigest()
 
 
-def expected_guid(model_name: str) -> str:
+def expected_guid(model_name: str, script: Optional[os.PathLike] = None) -> str:
     from .components.slave import GUID_NAMESPACE
-    return "{%s}" % uuid.uuid5(GUID_NAMESPACE, source_digest(model_name))
+    return "{%s}" % uuid.uuid5(GUID_NAMESPACE, source_digest(model_name, script))
 
 
 def fmu_guid(fmu: Path) -> Optional[str]:
@@ -108,8 +119,8 @@ def fmu_guid(fmu: Path) -> Optional[str]:
         return None
 
 
-def is_current(fmu: Path, model_name: str) -> bool:
-    return fmu_guid(fmu) == expected_guid(model_name)
+def is_current(fmu: Path, model_name: str, script: Optional[os.PathLike] = None) -> bool:
+    return fmu_guid(fmu) == expected_guid(model_name, script)
 
 
 def python_soname() -> str:
@@ -184,16 +195,24 @@ def _rewrite(fmu: Path, target: Path, workdir: Path, model_name: str) -> None:
             dst.writestr(info, entries[name])
 
 
-def build_fmu(model_name: str, dest: Path, force: bool = False) -> Path:
-    """Build the FMU ``model_name`` into ``dest`` (skipped when current)."""
+def build_fmu(model_name: str, dest: Path, force: bool = False,
+              script: Optional[os.PathLike] = None) -> Path:
+    """Build the FMU ``model_name`` into ``dest`` (skipped when current).
+
+    ``script``: the entry script (default: ``quadload.components``' module of
+    ``model_name``); its slave class must be named ``model_name``, and it
+    must set the GUID from the digest (``slave.to_xml``) to be skipped when
+    current."""
     _, FmuBuilder = _require_pythonfmu()
     from .components.slave import DIGEST_ENV
+    dest = Path(dest)
     dest.mkdir(parents=True, exist_ok=True)
     target = dest / f"{model_name}.fmu"
-    digest = source_digest(model_name)
-    if not force and target.exists() and is_current(target, model_name):
+    source = entry_script(model_name, script)
+    digest = source_digest(model_name, source)
+    if not force and target.exists() and is_current(target, model_name, source):
         return target
-    module = ENTRY_SCRIPTS[model_name]
+    module = source.stem
     with tempfile.TemporaryDirectory(prefix=f"quadload-build-{model_name}-") as tmp:
         tmp = Path(tmp)
         stage = tmp / "stage"
@@ -203,7 +222,7 @@ def build_fmu(model_name: str, dest: Path, force: bool = False) -> Path:
             (package / rel).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(path, package / rel)
         script = stage / f"{module}.py"
-        shutil.copy2(paths.PACKAGE_DIR / "components" / f"{module}.py", script)
+        shutil.copy2(source, script)
         previous = os.environ.get(DIGEST_ENV)
         os.environ[DIGEST_ENV] = digest
         try:
