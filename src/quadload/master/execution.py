@@ -7,12 +7,23 @@ first. Whatever happens — an FMU error, NaN, Ctrl-C — every FMU instance is
 terminated and freed, the observers are finished (a CSV becomes
 ``*.partial.csv``), the extracted FMUs are removed, and the result says how
 far the run got.
+
+Ctrl-C: the FMUs run Python in this interpreter, so a ``KeyboardInterrupt``
+raised inside one would become that FMU's error. During a run (in the main
+thread, when SIGINT has Python's default handler) a handler that only
+records the signal is installed; the run stops between chunks of steps and
+reports ``Interrupted``. A second Ctrl-C raises ``KeyboardInterrupt`` at
+once (for an FMU that does not return).
 """
 from __future__ import annotations
 
 import math
+import os
+import re
+import signal
 import sys
 import tempfile
+import threading
 import time as _time
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -21,6 +32,7 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from fmpy import read_model_description
 
+from ..atomic import check_writable
 from ..errors import (AlgebraicLoopError, Interrupted, ParameterError, QuadloadError,
                       SimulationError, SSPError)
 from ..ssp.model import Connection, SystemStructure
@@ -32,6 +44,8 @@ from .observers import CSVWriter, Observer, Progress, TimeSeriesRecorder
 
 #: Number of chunks a run is cut into (progress updates, interrupt checks).
 CHUNKS = 200
+#: ... and at most this many steps per chunk (Ctrl-C answers within one chunk).
+MAX_CHUNK_STEPS = 1000
 
 
 @dataclass
@@ -120,8 +134,9 @@ def _stride(options: RunOptions, step: float) -> int:
     return stride
 
 
-def _convert(value, var, where) -> object:
-    """``value`` (text or number) as the FMI type of ``var``."""
+def _convert(value, var, where, label: Optional[str] = None) -> object:
+    """``value`` (text or number) as the FMI type of ``var`` (``label``: its
+    name in messages, default the variable's)."""
     kind = var.type
     try:
         if kind == "Real":
@@ -148,13 +163,20 @@ def _convert(value, var, where) -> object:
             raise ValueError
         return str(value)
     except (TypeError, ValueError):
-        raise ParameterError(f"{value!r} is not a valid {kind} value for {var.name}", where) from None
+        raise ParameterError(f"{value!r} is not a valid {kind} value for {label or var.name}",
+                             where) from None
 
 
 def _start_values(system: SystemStructure, mds, options: RunOptions,
-                  initial_changes: Sequence[Change]) -> Dict[str, List[Tuple[str, object]]]:
-    """Per component, the ``(variable, value)`` pairs to set before initialisation."""
+                  initial_changes: Sequence[Change],
+                  origins: Optional[Dict[Tuple[str, str], object]] = None
+                  ) -> Dict[str, List[Tuple[str, object]]]:
+    """Per component, the ``(variable, value)`` pairs to set before initialisation.
+    ``origins`` receives where each value came from (``(component, variable)``
+    -> the SSV/SSD location or ``--set``)."""
     values: Dict[str, Dict[str, object]] = {name: {} for name in system.components}
+    if origins is None:
+        origins = {}
 
     def put(component, variable, value, where):
         if component not in system.components:
@@ -167,11 +189,13 @@ def _start_values(system: SystemStructure, mds, options: RunOptions,
                                  f"variable {variable!r}", where)
         if var.causality not in ("parameter", "input") and not (var.initial in ("exact", "approx")):
             raise ParameterError(f"{component}.{variable} is an {var.causality} and cannot be set", where)
-        values[component][variable] = _convert(value, var, where)
+        values[component][variable] = _convert(value, var, where, f"{component}.{variable}")
+        origins[(component, variable)] = where
 
     for name, comp in system.components.items():
         for variable, (_, value) in comp.parameters.items():
-            put(name, variable, value, comp.location or system.source)
+            put(name, variable, value, comp.parameter_locations.get(variable)
+                or comp.location or system.source)
     for key, value in options.assignments:
         component, sep, variable = str(key).rpartition(".")
         if not sep:
@@ -229,6 +253,106 @@ def _extract(source: Path, dest: Path) -> Path:
     return Path(safe_extract_fmu(source, dest))
 
 
+def _check_python_slave(unzip_dir: Path, fmu: str, where) -> None:
+    """pythonfmu's binary crashes its host when the entry script that
+    ``resources/slavemodule.txt`` names is missing or declares no slave
+    class: refuse such an FMU before instantiating it."""
+    marker = unzip_dir / "resources" / "slavemodule.txt"
+    if not marker.is_file():
+        return                      # not a pythonfmu FMU
+    module = marker.read_text(encoding="utf-8", errors="replace").strip()
+    script = unzip_dir / "resources" / f"{module}.py"
+    text = script.read_text(encoding="utf-8", errors="replace") if script.is_file() else ""
+    if not re.search(r"class\s+\w+\s*\(\s*[\w.]*Fmi2Slave\s*\)", text):
+        what = "is missing" if not script.is_file() else "declares no Fmi2Slave class"
+        raise SSPError(f"{fmu} is a broken pythonfmu FMU: its entry script resources/{module}.py "
+                       f"{what}", where)
+
+
+def _instantiate(name: str, comp, md, unzip_dir: Path, on_log) -> FMUInstance:
+    """``FMUInstance``; a binary that does not load is the FMU's fault (a bad
+    input), reported for its component. (FMPy changes into the binary's
+    folder to load it and stays there when loading fails: go back.)"""
+    cwd = os.getcwd()
+    fmu = Path(comp.source).name
+    _check_python_slave(unzip_dir, fmu, comp.location)
+    try:
+        return FMUInstance(name, md, unzip_dir, on_log)
+    except FMUCallError as exc:
+        if exc.function != "fmi2Instantiate":
+            raise
+        reason = exc.instance.last_problem() or "fmi2Instantiate failed"
+        raise SSPError(f"{fmu} cannot be instantiated: "
+                       f"{reason.replace(f'{unzip_dir}{os.sep}', '')}", comp.location) from None
+    except Exception as exc:
+        text = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise SSPError(f"{fmu} does not load: {text.replace(f'{unzip_dir}{os.sep}', '')}",
+                       comp.location) from None
+    finally:
+        os.chdir(cwd)
+
+
+# -- failures and interrupts ---------------------------------------------------------
+
+class _Interrupts:
+    """``with _Interrupts() as ctrl_c:`` -- SIGINT sets ``ctrl_c.requested``
+    instead of raising ``KeyboardInterrupt`` (see the module docstring)."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = None
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> "_Interrupts":
+        if threading.current_thread() is threading.main_thread() \
+                and signal.getsignal(signal.SIGINT) is signal.default_int_handler:
+            self._previous = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> None:
+        if self._previous is not None:
+            signal.signal(signal.SIGINT, self._previous)
+            self._previous = None
+
+
+#: the variable an FMU names first in a message such as "l must be > 0 m (got -1.0)"
+_NAMED_VARIABLE = re.compile(r"^\s*([A-Za-z_]\w*)\b")
+
+
+def _refused_value(exc: FMUCallError, start_values, origins) -> Optional[ParameterError]:
+    """The start value an FMU refused during initialisation, when its message
+    names a variable that was given one: a bad input, reported where it was given."""
+    reason = exc.instance.last_problem()
+    m = _NAMED_VARIABLE.match(reason or "")
+    if m is None:
+        return None
+    name = exc.instance.name
+    variable = m.group(1)
+    given = dict(start_values.get(name, ()))
+    if variable not in given or (name, variable) not in origins:
+        return None
+    return ParameterError(f"{name}.{variable} = {given[variable]!r} refused by "
+                          f"{exc.instance.model_description.modelName}: {reason}",
+                          origins[(name, variable)])
+
+
+def _non_finite_origin(wiring: Optional[Wiring], failed: FMUInstance):
+    """``(component, variable, value)`` of a non-finite output of another FMU
+    than ``failed`` (which then failed on it as an input), if any."""
+    found = wiring.locate_non_finite() if wiring is not None else None
+    if found is None:
+        return None
+    slot, variable, value = found
+    if slot is None or slot.instance is failed or slot.instance.variables.get(variable) is None \
+            or slot.instance.variables[variable].causality != "output":
+        return None
+    return slot.name, variable, value
+
+
 # -- the run -----------------------------------------------------------------------
 
 def run_system(system: SystemStructure, options: Optional[RunOptions] = None) -> RunResult:
@@ -238,22 +362,25 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
     started = _time.perf_counter()
     start, stop, step, n_steps, algorithm_name = _experiment(system, options)
     stride = _stride(options, step)
+    if options.csv is not None:
+        check_writable(options.csv)
     mds = load_model_descriptions(system)
     _check_wiring(system, mds)
     connections = _with_delays(system, options.delays)
     deps = {name: graph.Dependencies.from_model_description(md) for name, md in mds.items()}
     try:
         schedule = graph.analyse(list(system.components), connections, deps)
-    except AlgebraicLoopError:
+    except AlgebraicLoopError as exc:
         if algorithm_name != JACOBI:
-            raise
+            raise AlgebraicLoopError(exc.reason, exc.where or system.source) from None
         # Jacobi delays every connection by one step: nothing to break, and
         # the initial values propagate in the system's order.
         schedule = graph.analyse(list(system.components),
                                  [replace(c, delayed=True) for c in connections], deps)
     initial = [c for c in options.changes if c.time <= start + 1e-9 * step]
     later = [c for c in options.changes if c not in initial]
-    start_values = _start_values(system, mds, options, initial)
+    origins: Dict[Tuple[str, str], object] = {}
+    start_values = _start_values(system, mds, options, initial, origins)
 
     log: List[LogRecord] = []
 
@@ -275,15 +402,20 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
     complete = False
     error: Optional[QuadloadError] = None
     algorithm: Optional[Algorithm] = None
+    wiring: Optional[Wiring] = None
     observing = False
-    with tempfile.TemporaryDirectory(prefix="quadload-run-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="quadload-run-") as tmp, _Interrupts() as ctrl_c:
         try:
             unzipped: Dict[Path, Path] = {}
             for i, (name, comp) in enumerate(system.components.items()):
                 source = Path(comp.source)
                 if source not in unzipped:
-                    unzipped[source] = _extract(source, Path(tmp) / f"fmu{len(unzipped)}")
-                instances[name] = FMUInstance(name, mds[name], unzipped[source], on_log)
+                    try:
+                        unzipped[source] = _extract(source, Path(tmp) / f"fmu{len(unzipped)}")
+                    except SSPError as exc:     # name the component, not a temporary path
+                        raise SSPError(f"{source.name}: {exc.reason}",
+                                       comp.location or exc.where) from None
+                instances[name] = _instantiate(name, comp, mds[name], unzipped[source], on_log)
             order = list(schedule.step_order)
             wiring = Wiring.build(instances, order, connections, use_delays=algorithm_name != JACOBI)
             for name in order:
@@ -304,6 +436,8 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
                     instances[name].exit_initialization_mode()
 
             algorithm.initialize(exit_initialization_mode)
+            if ctrl_c.requested:
+                raise KeyboardInterrupt
 
             def target(change: Change):
                 """The instance and variable a change sets; refuses what may not change."""
@@ -323,13 +457,14 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
 
             def apply(change: Change) -> None:
                 inst, var, key = target(change)
-                value = _convert(change.value, var, "--change")
+                value = _convert(change.value, var, "--change", key)
                 inst.set_values([(change.variable, value)])
                 if key in wiring.free_inputs:
                     wiring.values[wiring.free_inputs[key]] = value
 
             for change in later:        # refuse bad changes before the run starts
-                _convert(change.value, target(change)[1], "--change")
+                _convert(change.value, target(change)[1], "--change",
+                         f"{change.component}.{change.variable}")
             manipulator = ScheduledChanges(later)
             manipulator.prepare(start, step, n_steps, apply)
 
@@ -342,9 +477,11 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
                 for sample in samplers:
                     sample(t)
 
-            chunk = max(1, -(-n_steps // CHUNKS))
+            chunk = min(MAX_CHUNK_STEPS, max(1, -(-n_steps // CHUNKS)))
             k = 0
             while k < n_steps:
+                if ctrl_c.requested:
+                    raise KeyboardInterrupt
                 k_next = min(n_steps, k + chunk)
                 algorithm.run(start, step, k, k_next, observe, stride, manipulator,
                               last=k_next == n_steps)
@@ -357,14 +494,25 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
             steps_done = getattr(algorithm, "k", 0) if algorithm else 0
             t = start + steps_done * step
             when = f"at t = {t:.6g} s" if observing else "during initialisation"
-            error = SimulationError(f"{exc.instance.name}: {exc} {when}")
+            origin = _non_finite_origin(wiring, exc.instance)
+            if ctrl_c.requested:
+                error = Interrupted(f"interrupted {when}")
+            elif origin is not None:    # blame the FMU that produced the NaN, not its victim
+                error = SimulationError(f"{origin[0]}: output {origin[1]} = {origin[2]!r} is not "
+                                        f"finite {when} ({exc.instance.name} then failed: {exc})")
+            else:
+                error = (None if observing else _refused_value(exc, start_values, origins)) \
+                    or SimulationError(f"{exc.instance.name}: {exc} {when}")
         except NonFiniteOutput as exc:
             steps_done = getattr(algorithm, "k", 0) if algorithm else 0
+            if observing and algorithm_name == JACOBI:
+                steps_done += 1     # Jacobi checks the outputs after step k: they are of t_{k+1}
             t = start + steps_done * step
             error = SimulationError(f"{exc.instance.name}: output {exc} is not finite at t = {t:.6g} s")
         except KeyboardInterrupt:
             steps_done = getattr(algorithm, "k", 0) if algorithm else 0
-            error = Interrupted(f"interrupted at t = {start + steps_done * step:.6g} s")
+            error = Interrupted(f"interrupted at t = {start + steps_done * step:.6g} s" if observing
+                                else "interrupted during initialisation")
         except QuadloadError as exc:
             error = exc
         finally:
