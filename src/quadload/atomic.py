@@ -9,6 +9,24 @@ from pathlib import Path
 from typing import Callable, Iterator
 
 
+def check_writable(path: os.PathLike) -> Path:
+    """``path`` if a file can be written there (before a long run makes it);
+    else ``QuadloadError`` naming it: it is a directory, or its folder is
+    not a directory or not writable."""
+    from .errors import QuadloadError
+    path = Path(path)
+    if path.is_dir():
+        raise QuadloadError("is a directory, not a file name", str(path))
+    existing = path.parent
+    while not existing.exists() and existing != existing.parent:
+        existing = existing.parent          # the folders up to here will be created
+    if not existing.is_dir():
+        raise QuadloadError(f"cannot write here: {existing} is not a directory", str(path))
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise QuadloadError(f"cannot write here: no permission to write in {existing}", str(path))
+    return path
+
+
 @contextlib.contextmanager
 def atomic_path(path: os.PathLike) -> Iterator[Path]:
     """Yield a temporary path; on success it is renamed to ``path``."""

@@ -46,6 +46,22 @@ def _delay(text: str):
     return start.strip(), end.strip()
 
 
+def _result_file(name: str, complete: bool, extension: str) -> Path:
+    """``metrics.json`` for a complete run, ``metrics.partial.json`` for one
+    that failed (as ``CSVWriter`` names the CSV)."""
+    path = Path(name)
+    suffix = "" if complete else ".partial"
+    return path.with_name(path.stem + suffix + (path.suffix or extension))
+
+
+def _written(path: Path, other: Path) -> Path:
+    """``path`` was written: remove ``other``, its complete or partial
+    counterpart from an earlier run, which would contradict it."""
+    if other != path and other.is_file():
+        other.unlink()
+    return path
+
+
 def _log_to_stderr(record) -> None:
     """FMU warnings as they come (errors end the run and are reported once)."""
     if record.status == 1:
@@ -70,10 +86,14 @@ def cmd_info(args) -> int:
 
 
 def cmd_run(args) -> int:
+    from .atomic import check_writable
     from .master.execution import RunOptions, run_system
     from .master.manipulators import parse_change
     from .scenarios import open_system
 
+    for name, extension in ((args.metrics_json, ".json"), (args.plot, ".png")):
+        if name:                # refused before the run, not after it
+            check_writable(_result_file(name, True, extension))
     options = RunOptions(
         start_time=args.start_time, stop_time=args.stop_time, step_size=args.step,
         algorithm=args.algorithm,
@@ -90,18 +110,17 @@ def cmd_run(args) -> int:
         run = run_system(system, options)
     written: List[Path] = [run.csv_path] if run.csv_path else []
     if run.result is not None and len(run.result):
-        suffix = "" if run.complete else ".partial"
         if args.metrics_json:
             from .analysis.metrics import metrics_from_result
             from .atomic import write_json
-            target = Path(args.metrics_json)
-            target = target.with_name(target.stem + suffix + (target.suffix or ".json"))
-            written.append(write_json(target, metrics_from_result(run.result)))
+            target = _result_file(args.metrics_json, run.complete, ".json")
+            write_json(target, metrics_from_result(run.result))
+            written.append(_written(target, _result_file(args.metrics_json, not run.complete, ".json")))
         if args.plot:
             from .experiments.plots import plot_responses
-            target = Path(args.plot)
-            target = target.with_name(target.stem + suffix + (target.suffix or ".png"))
-            written.append(plot_responses({run.system.name: run.result}, target, title=run.system.name))
+            target = _result_file(args.plot, run.complete, ".png")
+            plot_responses({run.system.name: run.result}, target, title=run.system.name)
+            written.append(_written(target, _result_file(args.plot, not run.complete, ".png")))
     for path in written:
         print(f"wrote {path}")
     if run.error is not None:

@@ -64,11 +64,15 @@ def ensure_scenario(name: str) -> Path:
 
 def resolve(arg: str) -> Path:
     """The file to read for ``arg`` (building a shipped scenario's archive)."""
-    name = _scenario_of(arg)
+    p = Path(arg)
+    try:
+        name = _scenario_of(arg)
+        exists = p.exists()
+    except OSError as exc:      # e.g. a name longer than the file system allows
+        raise SSPError(f"cannot open: {exc.strerror or exc}", arg) from None
     if name is not None:
         return ensure_scenario(name)
-    p = Path(arg)
-    if not p.exists():
+    if not exists:
         known = ", ".join(scenario_names()) or "none"
         raise SSPError(f"no such file or directory (shipped scenarios: {known})", arg)
     return p

@@ -388,7 +388,13 @@ def _source_path(value: str, state: _State, where: Location, what: str) -> Tuple
     if not parts or ".." in parts or "\\" in value:
         raise SSPError(f"{what} {value!r} points outside the system structure", where)
     relative = "/".join(parts)
-    return relative, state.root.joinpath(*parts)
+    path = state.root.joinpath(*parts)
+    try:
+        path.exists()
+    except OSError as exc:      # e.g. a name longer than the file system allows
+        raise SSPError(f"{what} {value!r} cannot name a file: {exc.strerror or exc}", where) \
+            from None
+    return relative, path
 
 
 def _walk_system(system_el, prefix: str, depth: int, state: _State) -> None:
