@@ -1,0 +1,338 @@
+"""Faults during a run (issue 5): an FMU that raises, returns Discard or
+produces NaN/Inf at a chosen time (the fault-injection FMU of
+``tests/fixtures``, spliced into the SMC loop), the SMC singularity, a slack
+cable, and Ctrl-C. Each time the master stops at that step, names the
+component, the variable (for NaN) and the simulation time, terminates and
+frees every FMU, keeps the results up to the last good step in
+``*.partial.csv`` and exits non-zero; a file that looks complete is only
+ever a complete run's."""
+from __future__ import annotations
+
+import gc
+import os
+import re
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadload import paths
+from quadload.cli import main
+from quadload.errors import Interrupted
+from quadload.master import RunOptions
+from quadload.master.execution import run_system
+from quadload.master.observers import Observer
+from quadload.ssp.reader import read_system_structure
+from quadload.ssp.writer import pack_archive
+from tests.fixtures.fault_system import (DISCARD, INF, NAN, RAISE, RAISE_IN_GET, TRACE_ENV,
+                                         build_fault_fmu, fault_system, trace_lines)
+
+ROOT = Path(__file__).resolve().parents[1]
+H = 0.001
+#: the Python slave classes of the FMUs in these systems
+SLAVES = {"FaultInjector", "QuadrotorPendulum", "AltitudeFL", "AttitudeFL", "HorizontalSMC",
+          "HorizontalPFLC"}
+
+
+@pytest.fixture(scope="module")
+def system(tmp_path_factory, fmu_paths):
+    """The SMC loop with ``horizontal.fx -> watch -> fault -> attitude.fx``."""
+    fmu_dir = Path(next(iter(fmu_paths.values()))).parent
+    fault_fmu = build_fault_fmu(tmp_path_factory.getbasetemp() / "fault-fmu")
+    return fault_system(tmp_path_factory.mktemp("fault") / "smc_fault", fmu_dir, fault_fmu)
+
+
+@pytest.fixture
+def trace(tmp_path, monkeypatch):
+    path = tmp_path / "trace.txt"
+    monkeypatch.setenv(TRACE_ENV, str(path))
+    return path
+
+
+def cli(capsys, *argv):
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def error_line(err: str) -> str:
+    lines = err.splitlines()
+    assert len(lines) == 1 and lines[0].startswith("quadload: error: "), err
+    assert "Traceback" not in err
+    return lines[0][len("quadload: error: "):]
+
+
+def live_slaves():
+    """Python slave objects still alive: an FMU instance that was not freed
+    keeps its slave (pythonfmu releases it in fmi2FreeInstance)."""
+    gc.collect()
+    return [type(o).__name__ for o in gc.get_objects()
+            if type(o).__name__ in SLAVES and str(type(o).__module__).startswith("quadload_")]
+
+
+def csv_rows(path: Path) -> np.ndarray:
+    return np.genfromtxt(path, delimiter=",", names=True, deletechars="")
+
+
+def fault(kind: int, at: float):
+    return ["--set", f"fault.fail_kind={kind}", "--set", f"fault.fail_time={at}"]
+
+
+MESSAGES = {
+    RAISE: (0.5, "fault: fmi2DoStep returned Error: injected fault (raise in doStep) at t = 0.5 s"),
+    DISCARD: (0.5, "fault: fmi2DoStep returned Discard: injected fault (Discard from doStep) at "
+                   "t = 0.5 s"),
+    NAN: (0.499, "fault: output y = nan is not finite at t = 0.5 s (attitude then failed: "
+                 "fmi2GetReal returned Error: f = nan, tau = nan not finite)"),
+    INF: (0.499, "fault: output y = inf is not finite at t = 0.5 s (attitude then failed: "
+                 "fmi2GetReal returned Error: f = inf, tau = "),
+    RAISE_IN_GET: (0.499, "fault: fmi2GetReal returned Error: injected fault (raise in getReal) "
+                          "at t = 0.5 s"),
+}
+
+
+@pytest.mark.parametrize("kind", sorted(MESSAGES), ids=["raise", "discard", "nan", "inf",
+                                                         "raise-in-get"])
+def test_fault_stops_the_run_and_keeps_the_good_steps(capsys, system, tmp_path, trace, kind):
+    last_good, message = MESSAGES[kind]
+    out = tmp_path / "out"
+    code, stdout, err = cli(capsys, "run", system, "--stop-time", "1", "--no-progress", *fault(kind, 0.5),
+                            "-o", out / "results.csv", "--metrics-json", out / "metrics.json")
+    assert code == 3
+    assert error_line(err).startswith(message)
+    # the results up to the last good step, in files marked partial; nothing else
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.partial.json", "results.partial.csv"]
+    assert stdout.splitlines() == [f"wrote {out / 'results.partial.csv'}",
+                                   f"wrote {out / 'metrics.partial.json'}"]
+    rows = csv_rows(out / "results.partial.csv")
+    assert rows["time"][-1] == pytest.approx(last_good, abs=1e-12)
+    np.testing.assert_allclose(np.diff(rows["time"]), H, atol=1e-12)
+    assert np.all(np.isfinite(rows.view((float, len(rows.dtype.names)))))
+    # until the fault the spliced FMUs pass fx through
+    np.testing.assert_array_equal(rows["fault.y"], rows["horizontal.fx"])
+    # every instance was terminated (the failed one is never called again after raising) ...
+    events = trace_lines(trace)
+    assert ("watch", "terminate") in {(i, e) for i, e, _ in events}
+    assert any(i == "fault" and e == "terminate" for i, e, _ in events) == (kind not in (RAISE, RAISE_IN_GET))
+    # ... and freed: no slave object outlives the run
+    assert live_slaves() == []
+
+
+def test_nan_is_blamed_on_the_fmu_that_produced_it(capsys, system, trace):
+    """``watch`` produces NaN; ``fault`` passes it on and ``attitude`` refuses
+    it: the error names ``watch``."""
+    code, _, err = cli(capsys, "run", system, "--stop-time", "0.2", "--no-progress",
+                       "--set", "watch.fail_kind=3", "--set", "watch.fail_time=0.1")
+    assert code == 3
+    assert error_line(err).startswith("watch: output y = nan is not finite at t = 0.1 s "
+                                      "(attitude then failed: ")
+
+
+def test_nan_found_by_the_master_itself(capsys, system, tmp_path, trace):
+    """Jacobi gives every FMU the previous step's values: the master's own
+    check finds the NaN before any FMU reads it."""
+    code, _, err = cli(capsys, "run", system, "--stop-time", "1", "--no-progress", "--algorithm",
+                       "jacobi", *fault(NAN, 0.5), "-o", tmp_path / "r.csv")
+    assert code == 3
+    assert error_line(err) == "fault: output y = nan is not finite at t = 0.5 s"
+    rows = csv_rows(tmp_path / "r.partial.csv")
+    assert rows["time"][-1] == pytest.approx(0.499, abs=1e-12)
+
+
+def test_fault_under_jacobi(capsys, system, tmp_path, trace):
+    code, _, err = cli(capsys, "run", system, "--stop-time", "1", "--no-progress", "--algorithm",
+                       "jacobi", *fault(RAISE, 0.5), "-o", tmp_path / "r.csv")
+    assert code == 3
+    assert error_line(err) == ("fault: fmi2DoStep returned Error: injected fault (raise in doStep) "
+                               "at t = 0.5 s")
+    assert csv_rows(tmp_path / "r.partial.csv")["time"][-1] == pytest.approx(0.5, abs=1e-12)
+    assert live_slaves() == []
+
+
+def test_fault_during_initialisation(capsys, system, tmp_path, trace):
+    code, _, err = cli(capsys, "run", system, "--stop-time", "1", "--no-progress", *fault(NAN, 0.0),
+                       "-o", tmp_path / "r.csv")
+    assert code == 3
+    assert error_line(err).startswith("fault: output y = nan is not finite during initialisation "
+                                      "(attitude then failed: ")
+    assert list(tmp_path.glob("r*.csv")) == []       # no step was taken: no results at all
+    assert live_slaves() == []
+
+
+def test_many_failing_runs_in_one_process_then_a_good_one(capsys, system, tmp_path, trace):
+    """Every failure frees its FMUs: twenty failing runs in one interpreter
+    leave nothing behind and the next good run gives the same bytes as one
+    before them."""
+    good = ["run", system, "--stop-time", "0.1", "--no-progress"]
+    assert cli(capsys, *good, "-o", tmp_path / "before.csv")[0] == 0
+    kinds = [RAISE, DISCARD, NAN, INF, RAISE_IN_GET] * 4
+    for i, kind in enumerate(kinds):
+        code, _, err = cli(capsys, *good, *fault(kind, 0.01 + 0.001 * i))
+        assert code == 3, err
+        assert error_line(err).startswith("fault: ")
+    assert live_slaves() == []
+    assert cli(capsys, *good, "-o", tmp_path / "after.csv")[0] == 0
+    assert (tmp_path / "after.csv").read_bytes() == (tmp_path / "before.csv").read_bytes()
+    instantiated = sum(1 for _, e, _ in trace_lines(trace) if e == "instantiate")
+    assert instantiated == 2 * (len(kinds) + 2)
+
+
+def test_a_failed_run_never_leaves_a_complete_looking_file(capsys, system, tmp_path, trace):
+    out = tmp_path / "out"
+    targets = ["-o", out / "results.csv", "--metrics-json", out / "metrics.json"]
+    base = ["run", system, "--stop-time", "0.2", "--no-progress", *targets]
+    assert cli(capsys, *base)[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "results.csv"]
+    # a failing run replaces them by its partial files: the complete ones of
+    # the earlier run would contradict it
+    assert cli(capsys, *base, *fault(RAISE, 0.1))[0] == 3
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.partial.json", "results.partial.csv"]
+    # and a complete run removes the partial ones
+    assert cli(capsys, *base)[0] == 0
+    assert sorted(p.name for p in out.iterdir()) == ["metrics.json", "results.csv"]
+    assert csv_rows(out / "results.csv")["time"][-1] == pytest.approx(0.2, abs=1e-12)
+
+
+class _Peek(Observer):
+    """Looks at the output folder while the run is going."""
+
+    def __init__(self, folder: Path, at: float):
+        self.folder, self.at, self.seen = folder, at, None
+
+    def sample(self, t):
+        if self.seen is None and t >= self.at:
+            self.seen = sorted(p.name for p in self.folder.iterdir())
+
+
+def test_results_are_written_to_a_temporary_file_and_renamed(system, tmp_path, trace):
+    out = tmp_path / "out"
+    out.mkdir()
+    peek = _Peek(out, 0.05)
+    with read_system_structure(system) as structure:
+        run = run_system(structure, RunOptions(stop_time=0.1, csv=out / "results.csv", observers=[peek]))
+    assert run.complete
+    assert peek.seen == [f".results.csv.{os.getpid()}.tmp"]     # never the name of a result
+    assert sorted(p.name for p in out.iterdir()) == ["results.csv"]
+
+
+# -- the models' own limits ---------------------------------------------------------------
+
+def test_smc_singularity_is_reported_not_integrated_through(capsys, fmu_paths, tmp_path):
+    """A far descent commands fz <= 0: the SMC has no surface there and refuses."""
+    archive = pack_archive(paths.ssp_source_dir() / "smc_step", Path(fmu_paths["HorizontalSMC"]).parent,
+                           tmp_path / "smc_step.ssp")
+    code, _, err = cli(capsys, "run", archive, "--stop-time", "2", "--no-progress",
+                       "--change", "0.5:altitude.z_ref=-1000", "-o", tmp_path / "r.csv")
+    assert code == 3
+    assert re.fullmatch(r"horizontal: fmi2GetReal returned Error: fz = -\d+\.\d+ N <= 0: the sliding "
+                        r"surface needs upward thrust at t = 0\.5 s", error_line(err))
+    rows = csv_rows(tmp_path / "r.partial.csv")
+    assert rows["time"][-1] == pytest.approx(0.499, abs=1e-12)
+    assert np.all(rows["altitude.fz"] > 0)               # every recorded step had a surface
+
+
+def test_slack_cable_is_reported_not_integrated_through(capsys, fmu_paths, tmp_path):
+    """A fast descent (z_ref = -1000 m under PFLC, which has no fz limit)
+    slackens the cable: the plant refuses the step and logs the tension."""
+    archive = pack_archive(paths.ssp_source_dir() / "pflc_step", Path(fmu_paths["HorizontalPFLC"]).parent,
+                           tmp_path / "pflc_step.ssp")
+    code, _, err = cli(capsys, "run", archive, "--stop-time", "3", "--no-progress",
+                       "--change", "0.5:altitude.z_ref=-1000", "-o", tmp_path / "r.csv")
+    assert code == 3
+    message = error_line(err)
+    m = re.fullmatch(r"plant: fmi2DoStep returned Discard: cable slack at t = (\S+) s: tension "
+                     r"(-\d+\.?\d*) N <= 0; the taut-cable model is not valid, step refused at "
+                     r"t = (\S+) s", message)
+    assert m, message
+    assert m.group(1) == m.group(3) and float(m.group(2)) < 0
+    rows = csv_rows(tmp_path / "r.partial.csv")
+    assert rows["time"][-1] == pytest.approx(float(m.group(1)), abs=1e-9)
+    assert np.all(rows["plant.cable_tension"][:-1] > 0)  # taut up to the refused step
+    assert np.all(np.isfinite(rows["plant.z"]))
+
+
+# -- Ctrl-C -----------------------------------------------------------------------------------
+
+class _CtrlC(Observer):
+    """Sends this process SIGINT once the run reaches ``at``."""
+
+    def __init__(self, at: float):
+        self.at, self.sent = at, False
+
+    def sample(self, t):
+        if not self.sent and t >= self.at:
+            self.sent = True
+            os.kill(os.getpid(), signal.SIGINT)
+
+
+def test_ctrl_c_in_process_stops_between_chunks(system, tmp_path, trace):
+    handler = signal.getsignal(signal.SIGINT)
+    with read_system_structure(system) as structure:
+        run = run_system(structure, RunOptions(stop_time=5.0, csv=tmp_path / "r.csv",
+                                               observers=[_CtrlC(0.3)]))
+    assert isinstance(run.error, Interrupted) and run.error.exit_code == 130
+    assert not run.complete
+    assert 0.3 <= run.time_reached < 0.3 + 1.0
+    assert str(run.error) == f"interrupted at t = {run.time_reached:.6g} s"
+    rows = csv_rows(tmp_path / "r.partial.csv")
+    assert rows["time"][-1] == pytest.approx(run.time_reached, abs=1e-9)
+    assert not (tmp_path / "r.csv").exists()
+    assert signal.getsignal(signal.SIGINT) is handler        # restored
+    assert {(i, e) for i, e, _ in trace_lines(trace)} >= {("watch", "terminate"), ("fault", "terminate")}
+    assert live_slaves() == []
+
+
+def test_runs_outside_the_main_thread_leave_signals_alone(system, tmp_path):
+    result = {}
+
+    def work():
+        with read_system_structure(system) as structure:
+            result["run"] = run_system(structure, RunOptions(stop_time=0.05))
+    thread = threading.Thread(target=work)
+    thread.start()
+    thread.join(120)
+    assert result["run"].complete
+
+
+def _wait_for(predicate, timeout=60.0):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.05)
+
+
+@pytest.mark.parametrize("after", [0.3, 1.5])
+def test_ctrl_c_in_a_real_process(system, tmp_path, after):
+    """``quadload run`` in a subprocess, SIGINT once it is stepping: the FMUs
+    are terminated, the partial results kept, the exit code is 130."""
+    trace = tmp_path / "trace.txt"
+    out = tmp_path / "out"
+    process = subprocess.Popen(
+        [sys.executable, "-m", "quadload.cli", "run", str(system), "--stop-time", "1000",
+         "--no-progress", "-o", str(out / "results.csv")],
+        cwd=ROOT, env={**os.environ, TRACE_ENV: str(trace)}, stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE, text=True)
+    try:
+        _wait_for(lambda: sum(e == "stepping" for _, e, _ in trace_lines(trace)) == 2)
+        time.sleep(after)
+        process.send_signal(signal.SIGINT)
+        stdout, stderr = process.communicate(timeout=60)
+    finally:
+        if process.poll() is None:
+            process.kill()
+    assert process.returncode == 130, stderr
+    m = re.fullmatch(r"quadload: error: interrupted at t = (\S+) s\n", stderr)
+    assert m, stderr
+    assert stdout == f"wrote {out / 'results.partial.csv'}\n"
+    assert sorted(p.name for p in out.iterdir()) == ["results.partial.csv"]
+    rows = csv_rows(out / "results.partial.csv")
+    assert rows["time"][-1] == pytest.approx(float(m.group(1)), rel=1e-5)
+    assert rows["time"][-1] < 1000
+    events = {(i, e) for i, e, _ in trace_lines(trace)}
+    assert {("watch", "terminate"), ("fault", "terminate")} <= events
+    assert ("fault", "fail") not in events

@@ -1,0 +1,814 @@
+"""Every bad input through the command line (issue 5): one line on stderr
+``quadload: error: <file>[:<line>]: <element>: <reason>``, the exit code of
+its kind (2: bad input), no traceback -- and with ``--debug`` the exception
+itself. The inputs are small files crafted here from a shipped scenario;
+``docs/bad_inputs.md`` is the table of what was tried and what the user sees
+(``test_the_table_lists_every_test`` keeps the two in step).
+
+Most cases call ``quadload.cli.main`` in-process; a few run ``quadload`` in
+a subprocess where a real process matters (the traceback of ``--debug``,
+the exit status of the interpreter)."""
+from __future__ import annotations
+
+import re
+import stat
+import struct
+import subprocess
+import sys
+import tempfile
+import zipfile
+from pathlib import Path
+from typing import Callable, List, Optional
+
+import pytest
+
+from quadload import paths
+from quadload.cli import main
+from quadload.errors import QuadloadError
+from quadload.ssp.archive import safe_extract
+from quadload.ssp.writer import pack_archive
+
+ROOT = Path(__file__).resolve().parents[1]
+SSD = "SystemStructure.ssd"
+SHORT = ["--stop-time", "0.01", "--no-progress"]
+
+
+# -- helpers -----------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def archives(tmp_path_factory, fmu_paths):
+    fmu_dir = Path(next(iter(fmu_paths.values()))).parent
+    out = tmp_path_factory.mktemp("archives")
+    return {name: pack_archive(paths.ssp_source_dir() / name, fmu_dir, out / f"{name}.ssp")
+            for name in ("smc_step", "zvdd_step")}
+
+
+@pytest.fixture
+def private_tmp(tmp_path, monkeypatch):
+    """Temporary directories of this test go to one folder, so leftovers show."""
+    folder = tmp_path / "private-tmp"
+    folder.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(folder))
+    return folder
+
+
+def cli(capsys, *argv):
+    """``quadload *argv`` in-process: ``(exit code, stdout, stderr)``."""
+    code = main([str(a) for a in argv])
+    out, err = capsys.readouterr()
+    return code, out, err
+
+
+def fails(capsys, argv: List, code: int, message: str, exact: bool = True,
+          debug_type=QuadloadError) -> str:
+    """Run ``quadload *argv``: it must exit with ``code`` and print the one
+    line ``quadload: error: <message>`` (``exact=False``: ``message`` is a
+    regular expression searched in it). With ``--debug`` the same error is
+    raised (the CLI shows its traceback). Returns the message."""
+    got, out, err = cli(capsys, *argv)
+    lines = err.splitlines()
+    assert got == code, (got, err)
+    assert len(lines) == 1, err
+    assert "Traceback" not in err and "internal error" not in err
+    assert lines[0].startswith("quadload: error: "), err
+    text = lines[0][len("quadload: error: "):]
+    if exact:
+        assert text == message
+    else:
+        assert re.search(message, text), (message, text)
+    if debug_type is not None:
+        with pytest.raises(debug_type) as info:
+            main(["--debug", *[str(a) for a in argv]])
+        assert str(info.value) == text
+        capsys.readouterr()
+    return text
+
+
+class Scenario:
+    """A shipped scenario unpacked for editing, packed again as ``x.ssp``."""
+
+    def __init__(self, tmp_path: Path, archive: Path, name: str = "x"):
+        self.root = tmp_path / f"{name}-src"
+        self.ssp = tmp_path / f"{name}.ssp"
+        safe_extract(archive, self.root)
+
+    def text(self, rel: str = SSD) -> str:
+        return (self.root / rel).read_text()
+
+    def edit(self, old: str, new: str, rel: str = SSD, count: int = 1) -> int:
+        """Replace ``old`` (which must occur) and return the line it starts on."""
+        text = self.text(rel)
+        assert old in text, old
+        line = text[: text.index(old)].count("\n") + 1
+        (self.root / rel).write_text(text.replace(old, new, count))
+        return line
+
+    def line(self, needle: str, rel: str = SSD) -> int:
+        text = self.text(rel)
+        assert needle in text, needle
+        return text[: text.index(needle)].count("\n") + 1
+
+    def rewrite_fmu(self, name: str, md: Optional[Callable[[str], str]] = None,
+                    drop: Callable[[str], bool] = lambda entry: False, extra=()) -> None:
+        fmu = self.root / "resources" / f"{name}.fmu"
+        with zipfile.ZipFile(fmu) as src:
+            entries = [(i.filename, src.read(i)) for i in src.infolist()]
+        with zipfile.ZipFile(fmu, "w", zipfile.ZIP_DEFLATED) as dst:
+            for entry, data in entries:
+                if drop(entry):
+                    continue
+                if entry == "modelDescription.xml" and md is not None:
+                    data = md(data.decode()).encode()
+                dst.writestr(entry, data)
+            for entry, data in extra:
+                dst.writestr(entry, data)
+
+    def pack(self) -> Path:
+        with zipfile.ZipFile(self.ssp, "w", zipfile.ZIP_DEFLATED) as zf:
+            for path in sorted(self.root.rglob("*")):
+                if path.is_file():
+                    zf.write(path, path.relative_to(self.root).as_posix())
+        return self.ssp
+
+    def where(self, line: int, rel: str = SSD) -> str:
+        return f"{self.ssp}/{rel}:{line}"
+
+
+@pytest.fixture
+def smc(tmp_path, archives):
+    return Scenario(tmp_path, archives["smc_step"])
+
+
+@pytest.fixture
+def zvdd(tmp_path, archives):
+    return Scenario(tmp_path, archives["zvdd_step"])
+
+
+def connection(start: str, end: str) -> str:
+    (se, sc), (ee, ec) = start.split("."), end.split(".")
+    return (f'<ssd:Connection startElement="{se}" startConnector="{sc}" endElement="{ee}" '
+            f'endConnector="{ec}"/>')
+
+
+def make_zip(path: Path, entries) -> Path:
+    with zipfile.ZipFile(path, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in entries:
+            zf.writestr(name, data)
+    return path
+
+
+def archive_entries(archive: Path):
+    with zipfile.ZipFile(archive) as zf:
+        return [(i.filename, zf.read(i)) for i in zf.infolist()]
+
+
+# -- the archive --------------------------------------------------------------------------
+
+def test_not_a_zip(capsys, tmp_path):
+    p = tmp_path / "x.ssp"
+    p.write_text("SystemStructure.ssd, honest\n")
+    for command in ("run", "info"):
+        fails(capsys, [command, p], 2, f"{p}: not a zip archive")
+
+
+def test_corrupt_zip_truncated(capsys, tmp_path, archives):
+    p = tmp_path / "x.ssp"
+    p.write_bytes(archives["smc_step"].read_bytes()[:4000])
+    fails(capsys, ["run", p], 2, rf"^{re.escape(str(p))}: corrupt zip: \S", exact=False)
+
+
+def test_corrupt_zip_bad_checksum(capsys, tmp_path):
+    p = make_zip(tmp_path / "x.ssp", [(SSD, b"<a/>" * 200)])
+    data = bytearray(p.read_bytes())
+    at = data.index(b"PK\x03\x04") + 30 + len(SSD) + 5          # inside the deflated data
+    data[at] ^= 0xFF
+    p.write_bytes(bytes(data))
+    fails(capsys, ["run", p], 2, rf"^{re.escape(str(p))}: corrupt zip: entry "
+                                 rf"'SystemStructure\.ssd': ", exact=False)
+
+
+def test_no_system_structure_at_the_top_level(capsys, tmp_path, archives):
+    # the usual mistake: zipping the folder instead of its contents
+    nested = make_zip(tmp_path / "x.ssp", [(f"smc_step/{name}", data)
+                                           for name, data in archive_entries(archives["smc_step"])])
+    fails(capsys, ["run", nested], 2, f"{nested}: no SystemStructure.ssd at the top level of the "
+                                      f"archive")
+
+
+def test_no_such_file(capsys, tmp_path):
+    p = tmp_path / "nothing.ssp"
+    fails(capsys, ["run", p], 2, rf"^{re.escape(str(p))}: no such file or directory \(shipped "
+                                 r"scenarios: .*smc_step", exact=False)
+
+
+def test_file_name_too_long(capsys, tmp_path):
+    p = tmp_path / ("x" * 300 + ".ssp")
+    fails(capsys, ["run", p], 2, f"{p}: cannot open: File name too long")
+
+
+def test_directory_without_system_structure(capsys, tmp_path):
+    (tmp_path / "empty").mkdir()
+    fails(capsys, ["run", tmp_path / "empty"], 2, f"{tmp_path / 'empty'}: no SystemStructure.ssd")
+
+
+# -- XML and the SSP schema -------------------------------------------------------------------
+
+def test_ssd_not_well_formed(capsys, smc):
+    line = smc.edit("    </ssd:Elements>", "    </ssd:Elementz>")
+    fails(capsys, ["run", smc.pack()], 2,
+          rf"^{re.escape(smc.where(line))}: XML: XML is not well-formed: Opening and ending tag "
+          r"mismatch: Elements line \d+ and Elementz", exact=False)
+
+
+def test_ssv_not_well_formed(capsys, smc):
+    text = smc.text("resources/plant.ssv")
+    (smc.root / "resources/plant.ssv").write_text(text[: text.index("</ssv:Parameters>")])
+    fails(capsys, ["run", smc.pack()], 2,
+          rf"^{re.escape(str(smc.ssp))}/resources/plant\.ssv:\d+: XML: XML is not well-formed: ",
+          exact=False)
+
+
+def test_xml_entities_are_refused(capsys, smc):
+    smc.edit('<?xml version="1.0" encoding="UTF-8"?>\n',
+             '<?xml version="1.0" encoding="UTF-8"?>\n<!DOCTYPE x [<!ENTITY a "aaaaaaaaaa">]>\n')
+    fails(capsys, ["run", smc.pack()], 2, rf"^{re.escape(str(smc.ssp))}/SystemStructure\.ssd:\d+: "
+                                          r".*DOCTYPE declarations are not allowed in SSP files",
+          exact=False)
+
+
+def test_ssd_violating_the_schema(capsys, smc):
+    line = smc.edit('<ssd:Connector name="x" kind="output">', '<ssd:Connector name="x" kind="sideways">')
+    message = fails(capsys, ["info", smc.pack()], 2,
+                    rf"^{re.escape(smc.where(line))}: ssd:Connector x: attribute 'kind': "
+                    r"\[facet 'enumeration'\] The value 'sideways' is not an element of the set "
+                    r".*\(SSP 1\.0 schema\)$", exact=False)
+    assert fails(capsys, ["run", smc.ssp], 2, message) == message
+
+
+def test_ssd_missing_a_required_attribute(capsys, smc):
+    line = smc.edit(connection("plant.z", "altitude.z"),
+                    connection("plant.z", "altitude.z").replace(' startConnector="z"', ""))
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line)}: ssd:Connection plant -> altitude.z: The attribute 'startConnector' is "
+          f"required but missing (SSP 1.0 schema)")
+
+
+def test_ssv_violating_the_schema(capsys, smc):
+    line = smc.edit('<ssv:Real value="1.0"/>', '<ssv:Real value="fast"/>', rel="resources/plant.ssv")
+    fails(capsys, ["run", smc.pack()], 2,
+          rf"^{re.escape(smc.where(line, 'resources/plant.ssv'))}: ssv:Real: attribute 'value': "
+          r"'fast' is not a valid value of the atomic type 'xs:double'.*\(SSP 1\.0 schema\)$",
+          exact=False)
+
+
+# -- the FMUs ---------------------------------------------------------------------------------
+
+def test_fmu_missing_from_the_archive(capsys, smc):
+    (smc.root / "resources" / "HorizontalSMC.fmu").unlink()
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Component horizontal: FMU "
+                                          f"resources/HorizontalSMC.fmu is missing from the system "
+                                          f"structure")
+
+
+def test_component_source_too_long_for_a_file_name(capsys, smc):
+    line = smc.edit('source="resources/HorizontalSMC.fmu"', f'source="resources/{"x" * 300}.fmu"')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Component horizontal: source "
+                                          f"'resources/{'x' * 300}.fmu' cannot name a file: File "
+                                          f"name too long")
+
+
+def test_fmu_that_is_not_a_zip(capsys, smc):
+    (smc.root / "resources" / "HorizontalSMC.fmu").write_bytes(b"not an FMU")
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line)}: ssd:Component horizontal: cannot read the model description of "
+          f"HorizontalSMC.fmu (component 'horizontal'): File is not a zip file")
+
+
+def test_fmu_with_a_malformed_model_description(capsys, smc):
+    smc.rewrite_fmu("HorizontalSMC", md=lambda t: t.replace("</ModelVariables>", "</ModelVariablez>"))
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2,
+          rf"^{re.escape(smc.where(line))}: ssd:Component horizontal: cannot read the model "
+          r"description of HorizontalSMC\.fmu \(component 'horizontal'\): ", exact=False)
+
+
+def test_fmu_of_fmi_1(capsys, smc):
+    md = ('<?xml version="1.0" encoding="UTF-8"?>\n'
+          '<fmiModelDescription fmiVersion="1.0" modelName="HorizontalSMC" '
+          'modelIdentifier="HorizontalSMC" guid="{00000000-0000-0000-0000-000000000001}" '
+          'numberOfContinuousStates="0" numberOfEventIndicators="0">\n<ModelVariables>\n'
+          '<ScalarVariable name="fx" valueReference="0" causality="output"><Real/></ScalarVariable>\n'
+          '</ModelVariables>\n<Implementation><CoSimulation_StandAlone><Capabilities/>'
+          '</CoSimulation_StandAlone></Implementation>\n</fmiModelDescription>\n')
+    make_zip(smc.root / "resources" / "HorizontalSMC.fmu",
+             [("modelDescription.xml", md), ("binaries/linux64/HorizontalSMC.so", b"")])
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Component horizontal: "
+                                          f"HorizontalSMC.fmu is FMI 1.0; quadload runs FMI 2.0 "
+                                          f"co-simulation FMUs")
+
+
+def test_fmu_without_co_simulation(capsys, smc):
+    smc.rewrite_fmu("HorizontalSMC", md=lambda t: re.sub(
+        r"<CoSimulation [^>]*/>", '<ModelExchange modelIdentifier="HorizontalSMC"/>', t))
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Component horizontal: "
+                                          f"HorizontalSMC.fmu has no co-simulation interface (model "
+                                          f"exchange only); quadload runs FMI 2.0 co-simulation FMUs")
+
+
+def test_fmu_without_a_binary_for_this_platform(capsys, smc):
+    smc.rewrite_fmu("HorizontalSMC", drop=lambda entry: entry.startswith("binaries/linux64/"))
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Component horizontal: "
+                                          f"HorizontalSMC.fmu has no binary for this platform "
+                                          f"(binaries/linux64/HorizontalSMC.so)")
+
+
+def test_fmu_whose_binary_does_not_load(capsys, smc, archives):
+    cwd = Path.cwd()
+    smc.rewrite_fmu("HorizontalSMC", drop=lambda e: e == "binaries/linux64/HorizontalSMC.so",
+                    extra=[("binaries/linux64/HorizontalSMC.so", b"not an ELF file")])
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack(), *SHORT], 2,
+          f"{smc.where(line)}: ssd:Component horizontal: HorizontalSMC.fmu does not load: Failed to "
+          f"load shared library binaries/linux64/HorizontalSMC.so. "
+          f"binaries/linux64/HorizontalSMC.so: file too short")
+    # FMPy stays in the binary's (since removed) folder when loading fails: the master goes back
+    assert Path.cwd() == cwd
+    assert cli(capsys, "run", archives["smc_step"], *SHORT)[0] == 0
+
+
+def test_fmu_that_cannot_be_instantiated(capsys, smc):
+    smc.rewrite_fmu("HorizontalSMC", drop=lambda e: e == "binaries/linux64/pythonfmu-export.so")
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack(), *SHORT], 2,
+          f"{smc.where(line)}: ssd:Component horizontal: HorizontalSMC.fmu cannot be instantiated: "
+          f"fmi2_guard: cannot load binaries/linux64/pythonfmu-export.so: "
+          f"binaries/linux64/pythonfmu-export.so: cannot open shared object file: No such file or "
+          f"directory")
+
+
+def test_zip_slip_inside_an_fmu_names_the_component(capsys, smc, private_tmp, tmp_path):
+    smc.rewrite_fmu("HorizontalSMC", extra=[("../../evil.txt", b"owned")])
+    line = smc.line('<ssd:Component name="horizontal"')
+    fails(capsys, ["run", smc.pack(), *SHORT], 2,
+          f"{smc.where(line)}: ssd:Component horizontal: HorizontalSMC.fmu: entry "
+          f"'../../evil.txt': '..' in path; refused (zip-slip)")
+    assert not list(tmp_path.rglob("evil.txt"))
+    assert list(private_tmp.iterdir()) == []
+
+
+# -- connections ------------------------------------------------------------------------------
+
+def test_connection_to_an_unknown_component(capsys, smc):
+    line = smc.edit(connection("plant.z", "altitude.z"), connection("plant.z", "ghost.z"))
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line)}: ssd:Connection plant.z -> ghost.z: endElement 'ghost': no such "
+          f"component or system (elements: plant, altitude, attitude, horizontal)")
+
+
+def test_connection_to_an_undeclared_connector(capsys, smc):
+    line = smc.edit(connection("plant.z", "altitude.z"), connection("plant.height", "altitude.z"))
+    fails(capsys, ["run", smc.pack()], 2,
+          rf"^{re.escape(smc.where(line))}: ssd:Connection plant\.height -> altitude\.z: "
+          r"startConnector 'height': component plant has no such connector \(declared: f, tau, "
+          r"x, z, .*\)$", exact=False)
+
+
+def test_connector_that_is_not_a_variable_of_the_fmu(capsys, smc):
+    line = smc.edit('<ssd:Connector name="f1" kind="output">', '<ssd:Connector name="f3" kind="output">')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connector plant.f3: connector "
+                                          f"'f3' is not a variable of QuadrotorPendulum.fmu")
+
+
+def test_output_to_output(capsys, smc):
+    line = smc.edit(connection("attitude.tau", "plant.tau"), connection("attitude.tau", "plant.x"))
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connection attitude.tau -> "
+                                          f"plant.x: output-to-output connection: connections run "
+                                          f"from an output to an input")
+
+
+def test_input_to_input(capsys, smc):
+    line = smc.edit(connection("plant.theta", "attitude.theta"),
+                    connection("plant.f", "attitude.theta"))
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connection plant.f -> "
+                                          f"attitude.theta: input-to-input connection: connections "
+                                          f"run from an output to an input")
+
+
+def test_input_to_output(capsys, smc):
+    line = smc.edit(connection("attitude.f", "plant.f"), connection("plant.f", "attitude.f"))
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connection plant.f -> "
+                                          f"attitude.f: runs from an input to an output (swap "
+                                          f"startConnector and endConnector): connections run from "
+                                          f"an output to an input")
+
+
+def test_connector_type_mismatch(capsys, smc):
+    line = smc.edit('<ssd:Connector name="f1" kind="output"><ssc:Real unit="N"/>',
+                    '<ssd:Connector name="f1" kind="output"><ssc:Integer/>')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connector plant.f1: connector "
+                                          f"'f1' is declared Integer but is Real in "
+                                          f"QuadrotorPendulum.fmu")
+
+
+def test_connection_type_mismatch(capsys, zvdd):
+    zvdd.rewrite_fmu("InputShaper", md=lambda t: re.sub(
+        r'(<ScalarVariable name="y"[^>]*variability=")continuous("[^>]*>)\s*<Real unit="1"/>',
+        r"\1discrete\2<Integer/>", t))
+    zvdd.edit('<ssd:Connector name="y" kind="output"><ssc:Real unit="1"/>',
+              '<ssd:Connector name="y" kind="output"><ssc:Integer/>')
+    text = re.sub(r'(<ssd:Connection startElement="shaper"[^>]*)>\s*<ssc:LinearTransformation[^>]*/>'
+                  r'\s*</ssd:Connection>', r"\1/>", zvdd.text())
+    (zvdd.root / SSD).write_text(text)
+    line = zvdd.line('<ssd:Connection startElement="shaper"')
+    fails(capsys, ["run", zvdd.pack()], 2, f"{zvdd.where(line)}: ssd:Connection shaper.y -> "
+                                           f"horizontal.x_ref: type mismatch: shaper.y is Integer, "
+                                           f"horizontal.x_ref is Real")
+
+
+def test_input_driven_twice(capsys, smc):
+    first = smc.line(connection("plant.z", "altitude.z"))
+    line = smc.edit("    </ssd:Connections>",
+                    "      " + connection("plant.x", "altitude.z") + "\n    </ssd:Connections>")
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line)}: ssd:Connection plant.x -> altitude.z: input altitude.z is driven "
+          f"twice: by plant.z ({smc.where(first)}: ssd:Connection plant.z -> altitude.z) and by "
+          f"plant.x")
+
+
+def test_unit_mismatch_without_conversion(capsys, smc):
+    line = smc.edit(connection("plant.x", "horizontal.x"), connection("plant.dx", "horizontal.x"))
+    smc.edit(connection("plant.dx", "horizontal.dx"), connection("plant.x", "horizontal.dx"))
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line)}: ssd:Connection plant.dx -> horizontal.x: unit mismatch: plant.dx is "
+          f"in 'm/s', horizontal.x in 'm', and the connection does not say how to convert "
+          f"(different base units)")
+
+
+def test_declared_unit_that_the_fmu_does_not_have(capsys, smc):
+    line = smc.edit('<ssd:Connector name="x" kind="output"><ssc:Real unit="m"/>',
+                    '<ssd:Connector name="x" kind="output"><ssc:Real unit="km"/>')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connector plant.x: connector "
+                                          f"'x' is declared in unit 'km' but QuadrotorPendulum.fmu "
+                                          f"gives 'm'")
+
+
+def test_dangling_input(capsys, smc):
+    smc.edit('<ssv:Parameter name="x_ref"><ssv:Real value="1.0"/></ssv:Parameter>', "",
+             rel="resources/horizontal.ssv")
+    line = smc.line('<ssd:Connector name="x_ref" kind="input">')
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: ssd:Connector horizontal.x_ref: "
+                                          f"input horizontal.x_ref is dangling: neither connected "
+                                          f"nor given a start value")
+
+
+ANNOTATED_DELAY = ('<ssd:Annotations>\n          <ssc:Annotation type="org.quadload">'
+                   '<ql:Connection delayed="true"/></ssc:Annotation>\n        </ssd:Annotations>')
+
+
+def test_algebraic_loop_prints_the_cycle(capsys, smc):
+    smc.edit(ANNOTATED_DELAY, "")
+    ssp = smc.pack()
+    message = fails(capsys, ["run", ssp, *SHORT], 2,
+                    rf"^{re.escape(str(ssp))}: algebraic loop through altitude, horizontal: ",
+                    exact=False)
+    cycle = message.split(": ", 2)[2]
+    for link in ("altitude.fz -> horizontal.fz", "horizontal.fx -> altitude.fx"):
+        assert link in cycle
+    assert "--delay START=END" in message and 'delayed="true"' in message
+    # what it says helps: delaying the connection runs the loop
+    code, out, err = cli(capsys, "run", ssp, *SHORT, "--delay", "horizontal.fx=altitude.fx")
+    assert code == 0 and err == "", err
+    # and info shows the loop instead of failing
+    code, out, err = cli(capsys, "info", ssp)
+    assert code == 0 and "step order: none — algebraic loop through altitude, horizontal" in out
+
+
+# -- parameters ---------------------------------------------------------------------------------
+
+def test_bound_parameter_naming_an_unknown_variable(capsys, smc):
+    line = smc.edit('<ssv:Parameter name="l">', '<ssv:Parameter name="length">',
+                    rel="resources/plant.ssv")
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line, 'resources/plant.ssv')}: ssv:Parameter length: QuadrotorPendulum.fmu "
+          f"(component 'plant') has no variable 'length'")
+
+
+def test_parameter_set_naming_an_unknown_variable(capsys, smc):
+    line = smc.edit('<ssv:Parameter name="horizontal.k_lambda">',
+                    '<ssv:Parameter name="horizontal.klambda">', rel="resources/l4.ssv")
+    for chosen in ([], ["--parameter-set", "l4"]):
+        fails(capsys, ["run", smc.pack(), *chosen], 2,
+              f"{smc.where(line, 'resources/l4.ssv')}: ssv:Parameter horizontal.klambda: "
+              f"HorizontalSMC.fmu (component 'horizontal') has no variable 'klambda'")
+
+
+def test_parameter_set_naming_an_unknown_component(capsys, smc):
+    line = smc.edit('<ssv:Parameter name="horizontal.k_lambda">',
+                    '<ssv:Parameter name="smc.k_lambda">', rel="resources/l4.ssv")
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line, 'resources/l4.ssv')}: ssv:Parameter smc.k_lambda: parameter "
+          f"'smc.k_lambda' names no component (expected component.variable; components: plant, "
+          f"altitude, attitude, horizontal)")
+
+
+@pytest.mark.parametrize("new, reason", [
+    ('<ssv:Parameter name="l"><ssv:Integer value="1"/>',
+     "plant.l is Real in QuadrotorPendulum.fmu but is given an Integer value"),
+    ('<ssv:Parameter name="l"><ssv:String value="one"/>',
+     "plant.l is Real in QuadrotorPendulum.fmu but is given a String value"),
+    ('<ssv:Parameter name="stop_on_slack"><ssv:Real value="1.0"/>',
+     "plant.stop_on_slack is Boolean in QuadrotorPendulum.fmu but is given a Real value"),
+    ('<ssv:Parameter name="x"><ssv:Real value="1.0"/>',
+     "plant.x is a continuous output of QuadrotorPendulum.fmu and cannot be given a value"),
+], ids=["integer-for-real", "string-for-real", "real-for-boolean", "output"])
+def test_parameter_value_of_the_wrong_type(capsys, smc, new, reason):
+    line = smc.edit('<ssv:Parameter name="l"><ssv:Real value="1.0"/>', new, rel="resources/plant.ssv")
+    element = re.search(r'name="(\w+)"', new).group(1)
+    fails(capsys, ["run", smc.pack()], 2,
+          f"{smc.where(line, 'resources/plant.ssv')}: ssv:Parameter {element}: {reason}")
+
+
+def test_unknown_parameter_set(capsys, archives):
+    fails(capsys, ["run", archives["smc_step"], "--parameter-set", "l3"], 2,
+          f"{archives['smc_step']}: no parameter set 'l3' (available: l05_m05_k05, l1, l2, "
+          f"l2_m05_k05, l4)")
+
+
+def test_physically_invalid_value_in_a_parameter_file(capsys, smc):
+    line = smc.edit('<ssv:Parameter name="l"><ssv:Real value="1.0"/>',
+                    '<ssv:Parameter name="l"><ssv:Real value="-0.5"/>', rel="resources/plant.ssv")
+    fails(capsys, ["run", smc.pack(), *SHORT], 2,
+          f"{smc.where(line, 'resources/plant.ssv')}: ssv:Parameter l: plant.l = -0.5 refused by "
+          f"QuadrotorPendulum: l must be > 0 m (got -0.5)")
+
+
+# -- --set / --change / --delay ----------------------------------------------------------------
+
+OPTIONS = [
+    ("--set", "plant.l", "--set: malformed assignment 'plant.l': expected component.variable=value"),
+    ("--set", "=3", "--set: malformed assignment '=3': expected component.variable=value"),
+    ("--set", "l=3", "--set: malformed assignment 'l=3': expected component.variable=value"),
+    ("--set", "plant.l=", "--set: malformed assignment 'plant.l=': expected component.variable=value"),
+    ("--set", "plant.l=abc", "--set: 'abc' is not a valid Real value for plant.l"),
+    ("--set", "plant.l=nan", "--set: 'nan' is not a valid Real value for plant.l"),
+    ("--set", "plant.integrator=1.5", "--set: '1.5' is not a valid Integer value for plant.integrator"),
+    ("--set", "plant.stop_on_slack=maybe",
+     "--set: 'maybe' is not a valid Boolean value for plant.stop_on_slack"),
+    ("--set", "drone.l=1", "--set: no component 'drone' (components: plant, altitude, attitude, "
+                           "horizontal)"),
+    ("--set", "plant.length=1", "--set: component 'plant' (QuadrotorPendulum) has no variable 'length'"),
+    ("--set", "plant.x=1", "--set: plant.x is an output and cannot be set"),
+    ("--change", "0.5plant.l=1",
+     "--change: malformed change '0.5plant.l=1': expected TIME:component.variable=VALUE"),
+    ("--change", "0.5:plant.l",
+     "--change: malformed change '0.5:plant.l': expected TIME:component.variable=VALUE"),
+    ("--change", "soon:plant.l=1", "--change: malformed change 'soon:plant.l=1': time 'soon' is not "
+                                   "a number"),
+    ("--change", "inf:plant.l=1", "--change: malformed change 'inf:plant.l=1': time must be finite"),
+    ("--change", "0.005:plant.l=2", "--change: plant.l is a fixed parameter: only inputs and tunable "
+                                    "parameters may change during a run"),
+    ("--change", "0.005:horizontal.x=2", "--change: horizontal.x is driven by a connection and cannot "
+                                         "be changed"),
+    ("--change", "0.005:plant.length=2", "--change: no variable plant.length"),
+    ("--change", "0.005:horizontal.x_ref=far",
+     "--change: 'far' is not a valid Real value for horizontal.x_ref"),
+    ("--delay", "fx", "--delay: malformed delay 'fx': expected START=END, e.g. "
+                      "horizontal.fx=altitude.fx"),
+    ("--delay", "plant.x=altitude.z", "--delay: no connection plant.x -> altitude.z to delay"),
+]
+
+
+@pytest.mark.parametrize("option, value, message", OPTIONS,
+                         ids=[f"{option[2:]}:{value}" for option, value, _ in OPTIONS])
+def test_malformed_or_refused_options(capsys, archives, option, value, message):
+    fails(capsys, ["run", archives["smc_step"], *SHORT, option, value], 2, message)
+
+
+def test_non_tunable_parameter_changed_mid_run_is_refused_before_the_run(capsys, archives, tmp_path):
+    out = tmp_path / "results.csv"
+    fails(capsys, ["run", archives["smc_step"], "--change", "0.5:plant.l=2", "-o", out], 2,
+          "--change: plant.l is a fixed parameter: only inputs and tunable parameters may change "
+          "during a run")
+    assert list(tmp_path.iterdir()) == []          # refused before the run: nothing written
+
+
+# -- physically invalid values and experiment settings --------------------------------------------
+
+PHYSICAL = [
+    ("smc_step", "plant.l=0", "plant.l = 0.0 refused by QuadrotorPendulum: l must be > 0 m (got 0.0)"),
+    ("smc_step", "plant.l=-1", "plant.l = -1.0 refused by QuadrotorPendulum: l must be > 0 m (got -1.0)"),
+    ("smc_step", "plant.M=0", "plant.M = 0.0 refused by QuadrotorPendulum: M must be > 0 kg (got 0.0)"),
+    ("smc_step", "plant.m=-0.1",
+     "plant.m = -0.1 refused by QuadrotorPendulum: m must be >= 0 kg (got -0.1)"),
+    ("smc_step", "plant.J=0", "plant.J = 0.0 refused by QuadrotorPendulum: J must be > 0 kg m2 (got 0.0)"),
+    ("smc_step", "attitude.J=-1", "attitude.J = -1.0 refused by AttitudeFL: J must be > 0 kg m2 (got -1.0)"),
+    ("smc_step", "horizontal.l=0", "horizontal.l = 0.0 refused by HorizontalSMC: l must be > 0 m (got 0.0)"),
+    ("smc_step", "horizontal.k_lambda=0",
+     "horizontal.k_lambda = 0.0 refused by HorizontalSMC: k_lambda must be > 0 (got 0.0)"),
+    ("smc_step", "horizontal.k_lambda=-2",
+     "horizontal.k_lambda = -2.0 refused by HorizontalSMC: k_lambda must be > 0 (got -2.0)"),
+    ("zvdd_step", "shaper.zeta=1", "shaper.zeta = 1.0 refused by InputShaper: zeta must be in [0, 1) "
+                                   "(got 1.0)"),
+    ("zvdd_step", "shaper.zeta=-0.1", "shaper.zeta = -0.1 refused by InputShaper: zeta must be in "
+                                      "[0, 1) (got -0.1)"),
+]
+
+
+@pytest.mark.parametrize("scenario, assignment, reason", PHYSICAL, ids=[a for _, a, _ in PHYSICAL])
+def test_physically_invalid_values(capsys, archives, tmp_path, scenario, assignment, reason):
+    out = tmp_path / "results.csv"
+    fails(capsys, ["run", archives[scenario], *SHORT, "--set", assignment, "-o", out], 2,
+          f"--set: {reason}")
+    assert list(tmp_path.iterdir()) == []          # the run never started: no results at all
+
+
+@pytest.mark.parametrize("options, reason", [
+    (["--step", "0"], "step size must be > 0 s (got 0.0)"),
+    (["--step", "-0.001"], "step size must be > 0 s (got -0.001)"),
+    (["--step", "nan"], "step size nan is not finite"),
+    (["--stop-time", "0"], "stop time 0.0 s must be after the start time 0.0 s"),
+    (["--start-time", "2", "--stop-time", "1"], "stop time 1.0 s must be after the start time 2.0 s"),
+    (["--stop-time", "inf"], "stop time inf is not finite"),
+    (["--stop-time", "1", "--step", "0.0007"],
+     "step size 0.0007 s does not divide the run 0.0..1.0 s (1428.57142857 steps)"),
+    (["--stop-time", "1", "--step", "3"], "step size 3.0 s does not divide the run 0.0..1.0 s "
+                                          "(0.333333333333 steps)"),
+], ids=["step-0", "step-negative", "step-nan", "stop-at-start", "stop-before-start", "stop-inf",
+        "step-not-dividing", "step-longer-than-run"])
+def test_experiment_settings(capsys, archives, options, reason):
+    fails(capsys, ["run", archives["smc_step"], "--no-progress", *options], 2,
+          f"{archives['smc_step']}: {reason}")
+
+
+def test_output_interval_that_is_not_a_multiple_of_the_step(capsys, archives):
+    fails(capsys, ["run", archives["smc_step"], *SHORT, "--output-interval", "0.0015"], 2,
+          "--output-interval: output interval 0.0015 s must be a positive multiple of the step "
+          "size 0.001 s")
+
+
+@pytest.mark.parametrize("attribute, new, reason", [
+    ('stopTime="20.0"', 'stopTime="0.0"', "ssd:DefaultExperiment: stopTime 0 is not after startTime 0"),
+    ('stepSize="0.001"', 'stepSize="-0.001"', "ql:Experiment: stepSize -0.001 is not positive"),
+    ('algorithm="gauss-seidel"', 'algorithm="newton"',
+     "ql:Experiment: algorithm 'newton' is not one of gauss-seidel, jacobi"),
+], ids=["stop-before-start", "negative-step", "unknown-algorithm"])
+def test_experiment_settings_in_the_ssd(capsys, smc, attribute, new, reason):
+    line = smc.edit(attribute, new)
+    fails(capsys, ["run", smc.pack()], 2, f"{smc.where(line)}: {reason}")
+
+
+@pytest.mark.parametrize("option", ["-o", "--metrics-json", "--plot"])
+def test_output_that_cannot_be_written(capsys, archives, tmp_path, option):
+    (tmp_path / "file").write_text("a file, not a folder")
+    target = tmp_path / "file" / "out.x"
+    fails(capsys, ["run", archives["smc_step"], *SHORT, option, target], 2,
+          f"{target}: cannot write here: {tmp_path / 'file'} is not a directory")
+    if option == "-o":      # (the others get a suffix: --plot out writes out.png)
+        fails(capsys, ["run", archives["smc_step"], *SHORT, option, tmp_path], 2,
+              f"{tmp_path}: is a directory, not a file name")
+
+
+# -- archive attacks ------------------------------------------------------------------------------
+
+def symlink_info(name: str) -> zipfile.ZipInfo:
+    info = zipfile.ZipInfo(name)
+    info.create_system = 3
+    info.external_attr = (stat.S_IFLNK | 0o777) << 16
+    return info
+
+
+def _patch_central_size(path: Path, name: bytes, size: int) -> None:
+    """Make the central directory claim ``name`` unpacks to ``size`` bytes."""
+    data = bytearray(path.read_bytes())
+    at = data.index(b"PK\x01\x02")
+    while at >= 0:
+        name_len = struct.unpack_from("<H", data, at + 28)[0]
+        if data[at + 46: at + 46 + name_len] == name:
+            struct.pack_into("<I", data, at + 24, size)
+            break
+        at = data.find(b"PK\x01\x02", at + 4)
+    path.write_bytes(bytes(data))
+
+
+ATTACKS = {
+    "absolute-path": ([("/tmp/quadload-evil.txt", b"owned")],
+                      "entry '/tmp/quadload-evil.txt': absolute path; refused (zip-slip)"),
+    "drive-letter": ([("C:/evil.txt", b"owned")], "entry 'C:/evil.txt': absolute path; refused (zip-slip)"),
+    "dot-dot": ([("../evil.txt", b"owned")], "entry '../evil.txt': '..' in path; refused (zip-slip)"),
+    "dot-dot-inside": ([("resources/../../evil.txt", b"owned")],
+                       "entry 'resources/../../evil.txt': '..' in path; refused (zip-slip)"),
+    "backslash": ([("..\\evil.txt", b"owned")],
+                  "entry '..\\\\evil.txt': backslash in name (ambiguous path separator); refused"),
+    "symlink": ([(symlink_info("resources/link"), b"/etc/passwd")],
+                "entry 'resources/link' is a symlink; refused"),
+    "case-collision": ([("resources/A.ssv", b"<a/>"), ("resources/a.ssv", b"<b/>")],
+                       "entries 'resources/A.ssv' and 'resources/a.ssv' collide after normalisation "
+                       "(case, Unicode, './'); refused"),
+    "unicode-collision": ([("resources/caf\u00e9.ssv", b"<a/>"), ("resources/cafe\u0301.ssv", b"<b/>")],
+                          "entries 'resources/caf\u00e9.ssv' and 'resources/cafe\u0301.ssv' collide "
+                          "after normalisation (case, Unicode, './'); refused"),
+    "dot-collision": ([("resources/./plant.ssv", b"<a/>")],
+                      "entries 'resources/plant.ssv' and 'resources/./plant.ssv' collide after "
+                      "normalisation (case, Unicode, './'); refused"),
+    "zip-bomb": ([("resources/zeros.bin", b"\0" * (4 * 1024 * 1024))],
+                 r"entry 'resources/zeros.bin' expands \d+-fold \(cap 200\), a zip bomb; refused"),
+}
+
+
+@pytest.mark.parametrize("attack", sorted(ATTACKS))
+def test_archive_attack(capsys, tmp_path, archives, private_tmp, attack):
+    extra, reason = ATTACKS[attack]
+    p = tmp_path / "x.ssp"
+    with zipfile.ZipFile(p, "w", zipfile.ZIP_DEFLATED) as zf:
+        for name, data in archive_entries(archives["smc_step"]) + extra:
+            zf.writestr(name, data)
+    exact = attack != "zip-bomb"
+    fails(capsys, ["run", p, *SHORT], 2, f"{p}: {reason}" if exact else rf"^{re.escape(str(p))}: {reason}$",
+          exact=exact)
+    assert not Path("/tmp/quadload-evil.txt").exists()
+    assert not list(tmp_path.rglob("evil.txt")) and not (tmp_path.parent / "evil.txt").exists()
+    assert list(private_tmp.iterdir()) == []         # nothing unpacked is left
+
+
+def test_enormous_unpacked_size_is_capped(capsys, tmp_path, archives, private_tmp):
+    p = tmp_path / "x.ssp"
+    with zipfile.ZipFile(p, "w", zipfile.ZIP_STORED) as zf:
+        for name, data in archive_entries(archives["smc_step"]) + [("resources/huge.bin", b"0" * 1000)]:
+            zf.writestr(name, data)
+    _patch_central_size(p, b"resources/huge.bin", 600 * 1024 * 1024)
+    fails(capsys, ["run", p, *SHORT], 2,
+          f"{p}: unpacks to more than 512 MB (the cap on archive size); refused")
+    assert list(private_tmp.iterdir()) == []
+
+
+# -- the private extraction directory ---------------------------------------------------------------
+
+def test_extraction_directory_is_always_removed(capsys, smc, tmp_path, private_tmp):
+    """After a good run, a bad input found late (a wiring error, an FMU
+    refusing a value) and an FMU failing mid-run, nothing is left in the
+    temporary folder: neither the unpacked archive nor the unpacked FMUs."""
+    ssp = smc.pack()
+    runs = [([], 0), (["--set", "plant.l=-1"], 2), (["--change", "0.005:altitude.z_ref=-1000"], 3)]
+    for extra, code in runs:
+        got, out, err = cli(capsys, "run", ssp, *SHORT, *extra, "-o", tmp_path / "out" / "r.csv")
+        assert got == code, err
+        assert list(private_tmp.iterdir()) == []
+    cli(capsys, "info", ssp)
+    assert list(private_tmp.iterdir()) == []
+    smc.edit(connection("attitude.tau", "plant.tau"), connection("attitude.tau", "plant.x"))
+    got, out, err = cli(capsys, "run", smc.pack(), *SHORT)
+    assert got == 2 and "output-to-output" in err
+    assert list(private_tmp.iterdir()) == []
+
+
+# -- in a real process ---------------------------------------------------------------------------------
+
+def quadload(*argv, **kwargs) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "quadload.cli", *map(str, argv)], capture_output=True,
+                          text=True, timeout=120, cwd=ROOT, **kwargs)
+
+
+def test_broken_python_fmu_is_refused_instead_of_crashing_the_process(smc):
+    """pythonfmu's binary dereferences NULL when the FMU's entry script is
+    missing: the master refuses such an FMU before instantiating it."""
+    smc.rewrite_fmu("HorizontalSMC", drop=lambda e: e == "resources/quadload_smc.py")
+    line = smc.line('<ssd:Component name="horizontal"')
+    done = quadload("run", smc.pack(), *SHORT)
+    assert done.returncode == 2, done.stderr            # not -11 (SIGSEGV)
+    assert done.stderr == (f"quadload: error: {smc.where(line)}: ssd:Component horizontal: "
+                           f"HorizontalSMC.fmu is a broken pythonfmu FMU: its entry script "
+                           f"resources/quadload_smc.py is missing\n")
+
+
+def test_a_real_process_prints_one_line_and_debug_shows_the_traceback(tmp_path, archives):
+    p = tmp_path / "x.ssp"
+    p.write_text("not a zip")
+    done = quadload("run", p)
+    assert done.returncode == 2
+    assert done.stderr == f"quadload: error: {p}: not a zip archive\n"
+    done = quadload("--debug", "run", p)
+    assert done.returncode == 1                       # the exception escapes
+    assert "Traceback (most recent call last)" in done.stderr
+    assert done.stderr.rstrip().splitlines()[-1] == f"quadload.errors.SSPError: {p}: not a zip archive"
+    done = quadload("run", archives["smc_step"], *SHORT, "--set", "plant.l=-1")
+    assert done.returncode == 2
+    assert done.stderr == ("quadload: error: --set: plant.l = -1.0 refused by QuadrotorPendulum: "
+                           "l must be > 0 m (got -1.0)\n")
+
+
+# -- the table -------------------------------------------------------------------------------------------
+
+def test_the_table_lists_every_test():
+    """docs/bad_inputs.md names every test of this file (and of test_faults.py)."""
+    table = (ROOT / "docs" / "bad_inputs.md").read_text()
+    for module in ("test_reliability_cli.py", "test_faults.py", "test_ssd_mutation.py"):
+        source = (ROOT / "tests" / module).read_text()
+        for name in re.findall(r"^def (test_\w+)", source, re.M):
+            if name == "test_the_table_lists_every_test":
+                continue
+            assert name in table, f"{module}::{name} is not in docs/bad_inputs.md"
