@@ -18,3 +18,15 @@ def fmu_paths():
     except build.BuildError:
         pass            # no C compiler: the tests that need the C SMC say so
     return fmus
+
+
+@pytest.fixture(autouse=True)
+def _import_path_unchanged():
+    """Tests that load pythonfmu FMUs through FMPy directly leave the FMUs'
+    ``resources`` folders on ``sys.path`` (pythonfmu puts them there); a
+    process spawned later would import the partial ``quadload`` inside. The
+    master cleans up after itself; this restores the path after every test."""
+    import sys
+    before = list(sys.path)
+    yield
+    sys.path[:] = before

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import ctypes
 import re
+import sys
 import weakref
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,21 @@ class FMUCallError(Exception):
         super().__init__(f"{function} returned {STATUS[status]}" + (f": {reason}" if reason else ""))
 
 
+def _restore_import_path(before: List[str]) -> None:
+    """Undo what an FMU added to ``sys.path``.
+
+    A pythonfmu FMU puts its ``resources`` folder first on the host's
+    ``sys.path`` to import its entry script, and leaves it there. Our FMUs
+    each carry a partial ``quadload`` package in that folder, so a process
+    started later from this one (multiprocessing, Dask workers inherit
+    ``sys.path``) would import that instead of the real package. The entry
+    script is imported during instantiation; the folder is not needed after.
+    """
+    if sys.path != before:
+        kept = set(before)
+        sys.path[:] = [p for p in sys.path if p in kept]
+
+
 class FMUInstance:
     """An instantiated FMU, from instantiation to ``free``."""
 
@@ -93,12 +109,15 @@ class FMUInstance:
         if addLoggerProxy is not None:
             addLoggerProxy(ctypes.byref(callbacks))
         self._callbacks = callbacks          # keep the C callbacks alive
+        path_before = list(sys.path)
         try:
             self.fmu.instantiate(callbacks=callbacks, loggingOn=True)
         except Exception as exc:
             self.fmu.freeLibrary()
             self._freed = True
             raise FMUCallError(self, "fmi2Instantiate", FATAL) from exc
+        finally:
+            _restore_import_path(path_before)
         dll = self.fmu.dll
         self.component = self.fmu.component
         self.set_real_fn = dll.fmi2SetReal
