@@ -19,6 +19,7 @@ Each slave keeps its variables as plain attributes and follows one protocol:
 """
 from __future__ import annotations
 
+import keyword
 import os
 import uuid
 from typing import Dict, Iterable, NamedTuple, Optional, Sequence, Tuple
@@ -135,23 +136,47 @@ def declare(slave: Fmi2Slave, variables: Sequence[Variable]) -> None:
                                      if variables[vr].variability != "fixed"}
     slave._stale = True
     slave._configured = False
+    # the last get_real/set_real request (see there)
+    slave._get_vrs = slave._set_vrs = None
+    slave._get = slave._put = None
+    slave._set_touches_parameters = False
 
 
 def get_real(self, vrs):
-    """``fmi2GetReal``: outputs are brought up to date first."""
+    """``fmi2GetReal``: outputs are brought up to date first.
+
+    A host asks for the same value references at every step: the reader of
+    the last request (see ``accessors``) is kept and reused when ``vrs``
+    equals it — a list comparison instead of a dictionary lookup per value.
+    """
     if self._stale:
         if not self._configured:
             self._configure()
             self._configured = True
         self._evaluate()
         self._stale = False
-    d = self.__dict__
+    if vrs == self._get_vrs:
+        return self._get(self)
     names = self._real_names
-    return [d[names[vr]] for vr in vrs]
+    values = [getattr(self, names[vr]) for vr in vrs]
+    self._get = accessors(tuple(names[vr] for vr in vrs))[0]
+    self._get_vrs = vrs
+    return values
 
 
 def set_real(self, vrs, values):
-    """``fmi2SetReal`` for inputs and (tunable) parameters."""
+    """``fmi2SetReal`` for inputs and (tunable) parameters.
+
+    The writer of the last accepted ``vrs`` (see ``accessors``) is kept: the
+    same request again (a host sets the same inputs at every step) is one
+    unpacking assignment.
+    """
+    if vrs == self._set_vrs:
+        self._put(self, values)
+        if self._set_touches_parameters:
+            self._configured = False
+        self._stale = True
+        return
     d = self.__dict__
     names = self._settable
     try:
@@ -162,9 +187,40 @@ def set_real(self, vrs, values):
         what = self._names[vr] if 0 <= vr < len(self._names) else f"value reference {vr}"
         raise ValueError(f"{what} cannot be set now (an output, a fixed parameter after "
                          f"initialisation, or not a Real)") from None
-    if not self._parameter_refs.isdisjoint(vrs):
+    touches_parameters = not self._parameter_refs.isdisjoint(vrs)
+    if touches_parameters:
         self._configured = False
     self._stale = True
+    if len(vrs) == len(values):
+        self._put = accessors(tuple(names[vr] for vr in vrs))[1]
+        self._set_vrs = vrs
+        self._set_touches_parameters = touches_parameters
+
+
+_ACCESSORS: Dict[Tuple[str, ...], Tuple] = {}
+
+
+def accessors(names: Tuple[str, ...]):
+    """``(get, put)`` for the attributes ``names``: ``get(self)`` returns their
+    values as a list, ``put(self, values)`` assigns them in order.
+
+    Generated once per tuple of names (like ``collections.namedtuple``): one
+    attribute access per name and no per-call dictionary, zip or tuple work —
+    for a handful of values several times cheaper than a loop.
+    """
+    found = _ACCESSORS.get(names)
+    if found is not None:
+        return found
+    for n in names:
+        if not n.isidentifier() or keyword.iskeyword(n):
+            raise ValueError(f"not an attribute name: {n!r}")
+    targets = ", ".join(f"self.{n}" for n in names)
+    source = (f"def get(self):\n    return [{targets}]\n"
+              f"def put(self, values):\n    {targets + ', = values' if names else 'pass'}\n")
+    namespace: Dict[str, object] = {}
+    exec(source, namespace)
+    found = _ACCESSORS[names] = (namespace["get"], namespace["put"])
+    return found
 
 
 def _set_other(self, vrs, values, type_name, convert):
@@ -198,6 +254,7 @@ def enter_step_mode(self) -> None:
         self._configured = True
     self._settable = self._settable_in_step
     self._settable_other = self._settable_other_in_step
+    self._set_vrs = None            # validated against the old rules
     self._stale = True
 
 
