@@ -91,7 +91,12 @@ class QuadrotorPendulum(Fmi2Slave):
         p = self._p
         state = self._state
         f = self.f
-        tension = plant.cable_tension(p, state, f)
+        if self.integrator == RK4:
+            # the tension at the start of the step comes with the first RK4 stage
+            tension, new = plant.tension_and_rk4_step(p, state, f, self.tau, step_size,
+                                                      self.substeps, self.stop_on_slack)
+        else:
+            tension = plant.cable_tension(p, state, f)
         if not tension > 0.0:
             if self.stop_on_slack:
                 self.log(f"cable slack at t = {current_time:.6g} s: tension {tension:.6g} N <= 0; "
@@ -101,9 +106,7 @@ class QuadrotorPendulum(Fmi2Slave):
                 self.log(f"cable slack at t = {current_time:.6g} s: tension {tension:.6g} N <= 0; "
                          "the taut-cable model is not valid from here on", Fmi2Status.warning)
                 self._slack_reported = True
-        if self.integrator == RK4:
-            new = plant.rk4_step(p, state, f, self.tau, step_size, self.substeps)
-        else:
+        if self.integrator != RK4:
             new = _adaptive_step(p, state, f, self.tau, step_size, self.rtol)
         total = sum(new)
         if total - total != 0.0:

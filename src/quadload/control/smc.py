@@ -30,6 +30,11 @@ class SMCOutput(NamedTuple):
     c3: float
 
 
+#: ``SMCOutput(*values)`` without the generated ``__new__``'s Python call
+#: (``namedtuple`` builds its instances this way).
+_new_tuple = tuple.__new__
+
+
 def pole(k_lambda: float, g: float, l: float) -> float:
     """``p_lambda = k_lambda * sqrt(g / l)`` [1/s]."""
     return k_lambda * sqrt(g / l)
@@ -71,7 +76,7 @@ def control(M: float, m: float, l: float, p_lambda: float, eta1: float, eta2: fl
     sigma = c1 * x1 + x2 + c2 * alpha + c3 * dalpha
     u_eq = -(c1 * x2 + (a1 - ddx_ref) + c2 * dalpha + c3 * a2) / den
     u_sw = -(eta1 * sigma + eta2 * switching(sigma, phi)) / den
-    return SMCOutput(u_eq + u_sw, sigma, c1, c2, c3)
+    return _new_tuple(SMCOutput, (u_eq + u_sw, sigma, c1, c2, c3))
 
 
 def check_parameters(k_lambda: float, eta1: float, eta2: float, phi: float) -> None:

@@ -14,7 +14,7 @@ along the body axis and pitch moment ``tau``.
 from __future__ import annotations
 
 from math import cos, sin
-from typing import NamedTuple, Tuple
+from typing import NamedTuple, Optional, Tuple
 
 State = Tuple[float, float, float, float, float, float, float, float]
 
@@ -48,32 +48,55 @@ def check_parameters(p: PlantParameters) -> None:
         raise ValueError(f"g must be >= 0 m/s2 (got {p.g!r})")
 
 
+def accelerations(M: float, m: float, D: float, Mml: float, Ml: float, g: float,
+                  alpha: float, dalpha: float, fx: float, fz: float) -> Tuple[float, float, float]:
+    """``(ddx, ddz, ddalpha)`` for the thrust components ``fx, fz`` — the
+    equations of motion, written once; the parameter products ``D = M (M + m)``,
+    ``Mml = M m l`` and ``Ml = M l`` come precomputed (``products``) because
+    the integrator evaluates this four times per step."""
+    s = sin(alpha)
+    c = cos(alpha)
+    msc = m * s * c
+    centripetal = Mml * dalpha * dalpha
+    ddx = (fx * (M + m * c * c) + msc * fz + centripetal * s) / D
+    ddz = (fz * (M + m * s * s) + msc * fx - centripetal * c) / D - g
+    ddalpha = -(fx * c + fz * s) / Ml
+    return ddx, ddz, ddalpha
+
+
+def products(p: PlantParameters) -> Tuple[float, float, float]:
+    """``(D, Mml, Ml) = (M (M + m), M m l, M l)`` for ``accelerations``."""
+    return p.M * (p.M + p.m), p.M * p.m * p.l, p.M * p.l
+
+
 def accelerations_from_forces(p: PlantParameters, alpha: float, dalpha: float,
                               fx: float, fz: float) -> Tuple[float, float, float]:
     """``(ddx, ddz, ddalpha)`` for the thrust components ``fx, fz``."""
-    M, m, l = p.M, p.m, p.l
-    s = sin(alpha)
-    c = cos(alpha)
-    D = M * (M + m)
-    centripetal = M * m * l * dalpha * dalpha
-    ddx = (fx * (M + m * c * c) + m * s * c * fz + centripetal * s) / D
-    ddz = (fz * (M + m * s * s) + m * s * c * fx - centripetal * c) / D - p.g
-    ddalpha = -(fx * c + fz * s) / (M * l)
-    return ddx, ddz, ddalpha
+    D, Mml, Ml = products(p)
+    return accelerations(p.M, p.m, D, Mml, Ml, p.g, alpha, dalpha, fx, fz)
 
 
 def derivatives(p: PlantParameters, state: State, f: float, tau: float) -> State:
     """Time derivative of the state for thrust ``f`` and moment ``tau``."""
     x, z, theta, alpha, dx, dz, dtheta, dalpha = state
-    ddx, ddz, ddalpha = accelerations_from_forces(p, alpha, dalpha, f * sin(theta), f * cos(theta))
+    D, Mml, Ml = products(p)
+    ddx, ddz, ddalpha = accelerations(p.M, p.m, D, Mml, Ml, p.g, alpha, dalpha,
+                                      f * sin(theta), f * cos(theta))
     return (dx, dz, dtheta, dalpha, ddx, ddz, tau / p.J, ddalpha)
+
+
+def _tension(m: float, l: float, g: float, alpha: float, dalpha: float,
+             ddx: float, ddz: float) -> float:
+    return m * ((ddz + g) * cos(alpha) - ddx * sin(alpha) + l * dalpha * dalpha)
 
 
 def cable_tension(p: PlantParameters, state: State, f: float) -> float:
     """Cable tension ``m [(z'' + g) cos a - x'' sin a + l a'^2]`` [N]."""
     theta, alpha, dalpha = state[2], state[3], state[7]
-    ddx, ddz, _ = accelerations_from_forces(p, alpha, dalpha, f * sin(theta), f * cos(theta))
-    return p.m * ((ddz + p.g) * cos(alpha) - ddx * sin(alpha) + p.l * dalpha * dalpha)
+    D, Mml, Ml = products(p)
+    ddx, ddz, _ = accelerations(p.M, p.m, D, Mml, Ml, p.g, alpha, dalpha,
+                                f * sin(theta), f * cos(theta))
+    return _tension(p.m, p.l, p.g, alpha, dalpha, ddx, ddz)
 
 
 def rotor_forces(p: PlantParameters, f: float, tau: float) -> Tuple[float, float]:
@@ -94,8 +117,32 @@ def rk4_step(p: PlantParameters, state: State, f: float, tau: float,
     between two communication points of a co-simulation. The local error is
     O((h/substeps)^5), the global error O((h/substeps)^4).
     """
-    acc = accelerations_from_forces
-    ddtheta = tau / p.J
+    return _rk4(p, state, f, tau, h, substeps, None)
+
+
+def tension_and_rk4_step(p: PlantParameters, state: State, f: float, tau: float,
+                         h: float, substeps: int = 1,
+                         only_if_taut: bool = False) -> Tuple[float, Optional[State]]:
+    """``(cable_tension(p, state, f), rk4_step(p, state, f, tau, h, substeps))``
+    at the cost of the step alone: the tension at the start of the step needs
+    the accelerations of the first RK4 stage. ``only_if_taut``: no step (``None``)
+    when the tension is not positive."""
+    D, Mml, Ml = products(p)
+    th, alpha, dalpha = state[2], state[3], state[7]
+    first = accelerations(p.M, p.m, D, Mml, Ml, p.g, alpha, dalpha, f * sin(th), f * cos(th))
+    tension = _tension(p.m, p.l, p.g, alpha, dalpha, first[0], first[1])
+    if only_if_taut and not tension > 0.0:
+        return tension, None
+    return tension, _rk4(p, state, f, tau, h, substeps, first)
+
+
+def _rk4(p: PlantParameters, state: State, f: float, tau: float, h: float, substeps: int,
+         first: Optional[Tuple[float, float, float]]) -> State:
+    """``rk4_step``; ``first``: the accelerations of the first stage, if known."""
+    M, m, _, J, _, g = p
+    D, Mml, Ml = products(p)
+    acc = accelerations
+    ddtheta = tau / J
     dt = h / substeps
     half = 0.5 * dt
     sixth = dt / 6.0
@@ -103,24 +150,28 @@ def rk4_step(p: PlantParameters, state: State, f: float, tau: float,
     for _ in range(substeps):
         # The positions x, z do not enter the accelerations: only the rates
         # and the angles need stage values.
-        ax1, az1, aa1 = acc(p, a, da, f * sin(th), f * cos(th))
+        if first is None:
+            ax1, az1, aa1 = acc(M, m, D, Mml, Ml, g, a, da, f * sin(th), f * cos(th))
+        else:
+            ax1, az1, aa1 = first
+            first = None
         dx2 = dx + half * ax1
         dz2 = dz + half * az1
         dth2 = dth + half * ddtheta          # = dtheta at stages 2 and 3
         da2 = da + half * aa1
         th2 = th + half * dth
-        ax2, az2, aa2 = acc(p, a + half * da, da2, f * sin(th2), f * cos(th2))
+        ax2, az2, aa2 = acc(M, m, D, Mml, Ml, g, a + half * da, da2, f * sin(th2), f * cos(th2))
         dx3 = dx + half * ax2
         dz3 = dz + half * az2
         da3 = da + half * aa2
         th3 = th + half * dth2
-        ax3, az3, aa3 = acc(p, a + half * da2, da3, f * sin(th3), f * cos(th3))
+        ax3, az3, aa3 = acc(M, m, D, Mml, Ml, g, a + half * da2, da3, f * sin(th3), f * cos(th3))
         dx4 = dx + dt * ax3
         dz4 = dz + dt * az3
         dth4 = dth + dt * ddtheta
         da4 = da + dt * aa3
         th4 = th + dt * dth2
-        ax4, az4, aa4 = acc(p, a + dt * da3, da4, f * sin(th4), f * cos(th4))
+        ax4, az4, aa4 = acc(M, m, D, Mml, Ml, g, a + dt * da3, da4, f * sin(th4), f * cos(th4))
         x += sixth * (dx + 2.0 * (dx2 + dx3) + dx4)
         z += sixth * (dz + 2.0 * (dz2 + dz3) + dz4)
         th += sixth * (dth + 4.0 * dth2 + dth4)
