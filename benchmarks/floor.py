@@ -10,7 +10,8 @@ It is independent of the master's code except for the order of the FMUs
 with FMPy directly. Two ways of calling the FMI functions:
 
 * ``bare`` (default): the C functions without ctypes ``argtypes``, arguments
-  passed as prepared ctypes objects (what ``quadload.master`` does);
+  passed as prepared ctypes objects, pythonfmu FMUs called holding the GIL
+  (what ``quadload.master`` does; ``bare_nogil``: always releasing it);
 * ``fmpy``: FMPy's own function objects (with ``argtypes``), Python ints and
   floats as arguments — about 1 µs more per call.
 
@@ -32,6 +33,7 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from quadload.master import graph
+from quadload.master.instance import is_pythonfmu
 
 c_double, c_int, c_uint, c_size_t, c_void_p = (ctypes.c_double, ctypes.c_int, ctypes.c_uint,
                                                ctypes.c_size_t, ctypes.c_void_p)
@@ -42,6 +44,7 @@ class _Node:
 
     def __init__(self, name: str, md, unzip_dir: str):
         self.name = name
+        self.unzip_dir = unzip_dir
         self.md = md
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=unzip_dir,
                              modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
@@ -115,8 +118,12 @@ class Floor:
             node.out_vrs = (c_uint * max(node.n_out, 1))(*[v.valueReference for v in node.outputs])
             node.out_ptr = ctypes.cast(base + 8 * first, ctypes.POINTER(c_double))
             dll = node.fmu.dll
-            if calls == "bare":
-                bare = ctypes.CDLL(dll._name, handle=dll._handle)
+            unzip_dir = node.unzip_dir
+            if calls in ("bare", "bare_gil", "bare_nogil"):
+                # as the master: pythonfmu FMUs called holding the GIL
+                gil = calls == "bare_gil" or (calls == "bare" and is_pythonfmu(unzip_dir))
+                loader = ctypes.PyDLL if gil else ctypes.CDLL
+                bare = loader(dll._name, handle=dll._handle)
                 node.set_real, node.get_real, node.do_step = (
                     bare.fmi2SetReal, bare.fmi2GetReal, bare.fmi2DoStep)
                 for f in (node.set_real, node.get_real, node.do_step):
@@ -131,9 +138,10 @@ class Floor:
                 node.n_in_c = node.n_in
                 node.n_out_c = node.n_out
             else:
-                raise ValueError(f"calls must be 'bare' or 'fmpy' (got {calls!r})")
+                raise ValueError(f"calls must be 'bare', 'bare_gil', 'bare_nogil' or 'fmpy' "
+                             f"(got {calls!r})")
         self.calls = calls
-        self.bare = calls == "bare"
+        self.bare = calls != "fmpy"
 
         # initialisation mode: the values at t_0, in the master's order
         for node in self.nodes.values():

@@ -86,6 +86,11 @@ def _restore_import_path(before: List[str]) -> None:
         sys.path[:] = [p for p in sys.path if p in kept]
 
 
+def is_pythonfmu(unzip_dir: Path) -> bool:
+    """Whether the extracted FMU is a pythonfmu FMU (Python in this process)."""
+    return (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
+
+
 class FMUInstance:
     """An instantiated FMU, from instantiation to ``free``."""
 
@@ -127,7 +132,12 @@ class FMUInstance:
         # loop: called with prepared ctypes objects (``handle``, value
         # reference and value arrays, ``c_size_t`` counts, ``c_double`` times)
         # they skip ctypes' per-argument conversion, about 1 µs per call.
-        bare = ctypes.CDLL(dll._name, handle=dll._handle)
+        # A pythonfmu FMU runs in this interpreter and takes the GIL at once:
+        # its functions are called holding it (``PyDLL``), which saves the
+        # release and re-acquisition (about 0.2 µs per call); any other FMU is
+        # called with the GIL released, as FMPy does.
+        loader = ctypes.PyDLL if is_pythonfmu(unzip_dir) else ctypes.CDLL
+        bare = loader(dll._name, handle=dll._handle)
         self.handle = ctypes.c_void_p(self.component)
         self.set_real_bare = bare.fmi2SetReal
         self.get_real_bare = bare.fmi2GetReal
