@@ -327,11 +327,14 @@ class GaussSeidel(Algorithm):
         values = self.values
         view = self.view
         finite_sum = _finite_sum(values)
-        phase2 = self.phase2
+        phase1 = self.phase1
+        # phase 2: an evaluated slot only steps (its inputs and outputs are
+        # phase 1's); the others are fed, step and are read
+        phase2 = [(entry[0], entry[10], entry[13], None if evaluated else entry)
+                  for entry, evaluated in self.phase2]
         needs_previous = self.needs_previous
         previous = self.previous if needs_previous else values
         copyto = np.copyto
-        evaluate = self.evaluate
         t_c = ctypes.c_double(t0)
         h_c = ctypes.c_double(h)
         true = ctypes.c_int(1)
@@ -344,30 +347,49 @@ class GaussSeidel(Algorithm):
             if k:
                 if needs_previous:
                     copyto(previous, values)
-                evaluate(previous)
+                # phase 1 (as ``evaluate``, inlined)
+                for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
+                     _, n_in, _, slot) in phase1:
+                    if n_in:
+                        if gather is not None:
+                            ibuf[:] = gather(view)
+                        else:
+                            _gather(values, slot, previous)
+                        status = set_real(c, ivr, n_in_c, ibuf)
+                        if status > 1:
+                            _fail(slot, "fmi2SetReal", status)
+                    status = get_real(c, ovr, n_out_c, optr)
+                    if status > 1:
+                        _fail(slot, "fmi2GetReal", status)
             total = finite_sum()
             if total - total != 0.0:
                 self.check_finite()
             if k % stride == 0:
                 observe(k, t)
             t_c.value = t
-            for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
-                 do_step, n_in, n_out, slot), evaluated in phase2:
-                if not evaluated and n_in:
-                    if gather is not None:
-                        ibuf[:] = gather(view)
-                    else:
-                        _gather(values, slot, previous)
-                    status = set_real(c, ivr, n_in_c, ibuf)
+            for c, do_step, slot, feed in phase2:
+                if feed is not None:
+                    (_, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
+                     _, n_in, n_out, _) = feed
+                    if n_in:
+                        if gather is not None:
+                            ibuf[:] = gather(view)
+                        else:
+                            _gather(values, slot, previous)
+                        status = set_real(c, ivr, n_in_c, ibuf)
+                        if status > 1:
+                            _fail(slot, "fmi2SetReal", status)
+                    status = do_step(c, t_c, h_c, true)
                     if status > 1:
-                        _fail(slot, "fmi2SetReal", status)
-                status = do_step(c, t_c, h_c, true)
-                if status > 1:
-                    _fail(slot, "fmi2DoStep", status)
-                if not evaluated and n_out:
-                    status = get_real(c, ovr, n_out_c, optr)
+                        _fail(slot, "fmi2DoStep", status)
+                    if n_out:
+                        status = get_real(c, ovr, n_out_c, optr)
+                        if status > 1:
+                            _fail(slot, "fmi2GetReal", status)
+                else:
+                    status = do_step(c, t_c, h_c, true)
                     if status > 1:
-                        _fail(slot, "fmi2GetReal", status)
+                        _fail(slot, "fmi2DoStep", status)
         if not last:
             return
         # the final communication point
@@ -376,7 +398,7 @@ class GaussSeidel(Algorithm):
             manipulate(k)
         if needs_previous:
             copyto(previous, values)
-        evaluate(previous)
+        self.evaluate(previous)
         self.check_finite()
         if k % stride == 0:
             observe(k, t0 + k * h)
