@@ -58,8 +58,9 @@ def test_cli_writes_report_results_and_figures(paper):
     report = (out / "report.md").read_text(encoding="utf-8")
     images = [line.split("](", 1)[1].rstrip(")") for line in report.splitlines()
               if line.startswith("![")]
-    # Table 3, Fig. 8, Fig. 9, §4.3, tracking (time + X-Z), the alternative, sweep, chatter, omega
-    assert len(images) >= 10
+    # Table 3, Fig. 8, Fig. 9, §4.3, tracking (time + X-Z), the alternative, sweep,
+    # limit cycle, chatter, omega
+    assert len(images) >= 11
     for name in images:
         data = (out / name).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n", name
@@ -204,6 +205,18 @@ def test_residual_sources(paper):
     zvdd = {r["omega_error"]: r for r in res["robustness"] if r["controller"] == "zvdd"}
     assert zvdd[-0.3]["residual_alpha_last"] > zvdd[0.0]["residual_alpha_last"]
     assert zvdd[0.3]["residual_alpha_last"] > zvdd[0.0]["residual_alpha_last"]
+    # At k_lambda = 1 the switching term's oscillation through the attitude lag is
+    # larger and steady: phi = 0.001 is too narrow for it, phi = 0.01 removes it,
+    # a faster attitude loop shrinks it and raises its frequency.
+    cycle = {r["run"]: r for r in res["limit_cycle"]}
+    base = cycle["uncertainty/nominal"]
+    assert base["theta_ripple"] > 3 * cycle["table4/smc"]["theta_ripple"]
+    assert base["theta_ripple_before"] == pytest.approx(base["theta_ripple"], rel=0.1)
+    assert cycle["limit/phi0.001"]["theta_ripple"] > 0.5 * base["theta_ripple"]
+    assert cycle["limit/phi0.01"]["theta_ripple"] < 0.01 * base["theta_ripple"]
+    fast = cycle["limit/fast_attitude"]
+    assert fast["theta_ripple"] < 0.5 * base["theta_ripple"]
+    assert fast["theta_ripple_frequency"] > 1.5 * base["theta_ripple_frequency"]
 
 
 def test_taut_cable_and_pitch_limits_hold_in_the_papers_runs(paper):
@@ -249,6 +262,18 @@ def test_paper_deviation_against_value_range_and_bound():
     assert C.Paper(bound=0.0007).deviation(0.0014) == pytest.approx(1.0)
     assert C.Paper(text="not observed").deviation(0.1) is None
     assert C.Paper(5.0).deviation(None) is None
+
+
+def test_ripple_measures_the_fast_part_on_top_of_a_slow_motion():
+    import numpy as np
+    from quadload.experiments.paper import ripple
+    t = np.arange(0.0, 20.0 + 5e-4, 1e-3)
+    y = 0.5 * (1.0 - np.cos(2 * np.pi * t / 10.0)) + 0.01 * np.sin(2 * np.pi * 2.2 * t)
+    amplitude, frequency = ripple(t, y)
+    assert amplitude == pytest.approx(0.01, rel=0.01)
+    assert frequency == pytest.approx(2.2, abs=0.1)
+    assert ripple(t, 0.5 * (1.0 - np.cos(2 * np.pi * t / 10.0)))[0] < 1e-5
+    assert ripple(t[:100], y[:100]) == (None, None)
 
 
 def test_bad_step_is_a_one_line_error(capsys, tmp_path):

@@ -15,7 +15,7 @@ never instead of them.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from math import sqrt
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
@@ -84,6 +84,10 @@ SWEEP_K = (0.3, 0.4, 0.5, 0.75, 1.0, 1.25, 1.5)
 SWEEP_LENGTHS = ((0.5, 0.5), (1.0, 0.4), (2.0, 0.5))
 #: Boundary layers of the chatter study (Table 4's SMC; 0 is the default sign).
 PHI_VALUES = (0.0, 1e-4, 1e-3, 1e-2, 1e-1)
+#: Runs whose pitch oscillation the residual study compares.
+LIMIT_CYCLE_PHI = (1e-3, 1e-2)
+LIMIT_CYCLE_RUNS = ("table4/smc", "chatter/phi0.001", "table3/l1", "uncertainty/nominal",
+                    "limit/phi0.001", "limit/phi0.01", "limit/fast_attitude", "tracking")
 #: Design-frequency errors of the robustness study.
 OMEGA_ERRORS = (-0.3, 0.0, 0.3)
 
@@ -125,14 +129,8 @@ def runs(sweep_step: float) -> List[RunSpec]:
     for name, label in (("nominal", "+0 %"), ("p20", "+20 %"), ("p40", "+40 %")):
         r.append(RunSpec(f"uncertainty/{name}_ki", f"plant {label}, integral action",
                          "smc_uncertainty", f"{name}_ki", reference=True))
-    # Tracking (§4.1, Fig. 7), and what the ripple of its pitch is not (the
-    # switching term: a boundary layer) and is (the attitude loop: a faster one).
-    r += [RunSpec("tracking", "SMC tracking", "smc_tracking", reference=True),
-          RunSpec("tracking/phi", "SMC tracking, φ = 0.001", "smc_tracking", None,
-                  (("horizontal.phi", 1e-3),)),
-          RunSpec("tracking/fast_attitude", f"SMC tracking, kpθ = {FAST_ATTITUDE[0]:g}, "
-                  f"kdθ = {FAST_ATTITUDE[1]:g}", "smc_tracking", None,
-                  (("attitude.kptheta", FAST_ATTITUDE[0]), ("attitude.kdtheta", FAST_ATTITUDE[1])))]
+    # Tracking (§4.1, Fig. 7).
+    r.append(RunSpec("tracking", "SMC tracking", "smc_tracking", reference=True))
     # Alternative reconstructions (shown next to the defaults), at the sweep's
     # step: they compare settling times, swings and altitude errors, which the
     # coarser step moves by far less than 1 % (the report's step check).
@@ -155,6 +153,13 @@ def runs(sweep_step: float) -> List[RunSpec]:
     for phi in PHI_VALUES[1:]:
         r.append(RunSpec(phi_key(phi), f"SMC φ = {phi:g}", "smc_step", "l05_m05_k05",
                          (("horizontal.phi", phi),), stop_time=COMPARISON_STOP))
+    # ... the SMC's oscillation at k_lambda = 1, l = 0.5 m: with boundary layers
+    # narrower and wider than its sigma band, and with a faster attitude loop ...
+    r += [RunSpec(f"limit/phi{phi:g}", f"SMC k_λ = 1, l = m = 0.5, φ = {phi:g}", "smc_uncertainty",
+                  "nominal", (("horizontal.phi", phi),)) for phi in LIMIT_CYCLE_PHI]
+    r.append(RunSpec("limit/fast_attitude", f"SMC k_λ = 1, l = m = 0.5, kpθ = {FAST_ATTITUDE[0]:g}, "
+                     f"kdθ = {FAST_ATTITUDE[1]:g}", "smc_uncertainty", "nominal",
+                     (("attitude.kptheta", FAST_ATTITUDE[0]), ("attitude.kdtheta", FAST_ATTITUDE[1]))))
     # ... and the shaper / the SMC designed for a wrong pendulum frequency.
     w = sqrt(G / 0.5)
     for error in OMEGA_ERRORS:
@@ -173,6 +178,9 @@ def runs(sweep_step: float) -> List[RunSpec]:
             r.append(RunSpec(sweep_key(l, k), f"l = {l:g} m, k_λ = {k:g}", "smc_step", "l1",
                              _same_model(l, m, k), step=sweep_step))
     l, m = SWEEP_LENGTHS[0]
+    r.append(RunSpec(NO_SWITCHING_KEY, f"l = {l:g} m, k_λ = {SWEEP_K[-1]:g}, η2 = 0", "smc_step",
+                     "l1", _same_model(l, m, SWEEP_K[-1]) + (("horizontal.eta2", 0.0),),
+                     step=sweep_step))
     r.append(RunSpec(FAST_ATTITUDE_KEY, f"l = {l:g} m, k_λ = {SWEEP_K[-1]:g}, kpθ = "
                      f"{FAST_ATTITUDE[0]:g}, kdθ = {FAST_ATTITUDE[1]:g}", "smc_step", "l1",
                      _same_model(l, m, SWEEP_K[-1]) + (("attitude.kptheta", FAST_ATTITUDE[0]),
@@ -184,6 +192,7 @@ def runs(sweep_step: float) -> List[RunSpec]:
 #: A faster attitude loop (critically damped at -40 rad/s instead of -20).
 FAST_ATTITUDE = (1600.0, 80.0)
 FAST_ATTITUDE_KEY = "sweep/fast_attitude"
+NO_SWITCHING_KEY = "sweep/no_switching"
 
 
 def is_sweep(key: str) -> bool:
@@ -287,7 +296,8 @@ QUANTITIES: Dict[str, Tuple[str, str]] = {
     "max_thrust": ("max thrust f", "N"),
     "max_abs_fx": ("max |fx|", "N"),
     "fx_chatter": ("fx peak-to-peak, last 5 s", "N"),
-    "theta_ripple": ("θ ripple (t ≥ 2 s, about its 0.5 s moving mean)", "rad"),
+    "theta_ripple": ("θ ripple amplitude above 1 Hz, last 5 s", "rad"),
+    "theta_ripple_before": ("θ ripple, the 5 s before", "rad"),
     "theta_ripple_frequency": ("θ ripple frequency", "Hz"),
     "sigma_chatter": ("σ peak-to-peak, last 5 s", "m/s"),
 }
@@ -411,8 +421,9 @@ FIGURES: Tuple[Figure, ...] = (
     Figure("uncertainty", "§4.3 (Fig. 10): plant +0/+20/+40 %, without and with integral action",
            ("uncertainty/nominal", "uncertainty/p20", "uncertainty/p40",
             "uncertainty/nominal_ki", "uncertainty/p20_ki", "uncertainty/p40_ki")),
-    Figure("tracking", "Fig. 7: tracking the X–Z loop, l = m = 0.5",
-           ("tracking", "tracking/phi", "tracking/fast_attitude")),
+    Figure("tracking", "Fig. 7: tracking the X–Z loop, l = m = 0.5", ("tracking",)),
+    Figure("limit_cycle", "§4.3 nominal SMC (plant +0 %, k_λ = 1): boundary layers, faster attitude",
+           ("uncertainty/nominal", "limit/phi0.001", "limit/phi0.01", "limit/fast_attitude")),
 )
 
 
@@ -490,7 +501,8 @@ def effective_values(system: SystemStructure, model_descriptions: Mapping[str, o
     return values
 
 
-def _source_of(system: SystemStructure, end: str) -> Optional[str]:
+def source_of(system: SystemStructure, end: str) -> Optional[str]:
+    """The ``component.variable`` driving the input ``end``, if connected."""
     for c in system.connections:
         if c.end == end:
             return c.start
@@ -529,9 +541,9 @@ def monolithic_case(system: SystemStructure, model_descriptions: Mapping[str, ob
     shaper = None
     if "shaper" in v:
         s = v["shaper"]
-        position = "fx" if _source_of(system, "shaper.u") == "horizontal.fx" else "x_ref"
+        position = "fx" if source_of(system, "shaper.u") == "horizontal.fx" else "x_ref"
         # With the shaper on fx, the altitude law receives the shaped or the raw fx.
-        raw = (_source_of(system, "altitude.fx") or "").startswith("horizontal.")
+        raw = (source_of(system, "altitude.fx") or "").startswith("horizontal.")
         altitude_fx = "horizontal" if position == "fx" and raw else "shaper"
         shaper = mono.ShaperSpec(position=position, omega=float(s["omega"]), zeta=float(s["zeta"]),
                                  order=int(s["order"]), u_initial=float(s["u_initial"]),

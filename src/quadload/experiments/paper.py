@@ -54,13 +54,6 @@ COMPARED = ("plant.x", "plant.z", "plant.alpha", "plant.theta")
 
 # -- one run (in a worker process) ------------------------------------------------
 
-def _source_of(system, end: str) -> Optional[str]:
-    for c in system.connections:
-        if c.end == end:
-            return c.start
-    return None
-
-
 def measure(result: np.ndarray, applied_fx: str = "horizontal.fx") -> Dict[str, Optional[float]]:
     """The MODEL.md §7 metrics of a run plus its peaks and chatter measures
     (``applied_fx``: the field holding the fx the attitude loop receives)."""
@@ -87,36 +80,37 @@ def measure(result: np.ndarray, applied_fx: str = "horizontal.fx") -> Dict[str, 
     metrics["fx_chatter"] = float(np.ptp(fx[last])) if fx is not None else None
     metrics["sigma_chatter"] = (float(np.ptp(result["horizontal.sigma"][last]))
                                 if "horizontal.sigma" in names else None)
-    metrics.update(ripple(t, theta))
+    metrics["theta_ripple"], metrics["theta_ripple_frequency"] = ripple(t, theta)
+    metrics["theta_ripple_before"] = ripple(t, theta, offset=LAST)[0]
     return metrics
 
 
-#: The ripple measure: deviation from a moving mean over this window [s],
-#: after this transient [s].
-RIPPLE_WINDOW = 0.5
-RIPPLE_FROM = 2.0
+#: The ripple measure looks at oscillations above this frequency [Hz].
+RIPPLE_CUTOFF = 1.0
 
 
-def ripple(t: np.ndarray, y: np.ndarray) -> Dict[str, Optional[float]]:
-    """Amplitude and dominant frequency of the fast part of ``y``: its deviation
-    from a centred moving mean over ``RIPPLE_WINDOW`` seconds, for
-    ``t >= t0 + RIPPLE_FROM`` (and a half window before the end)."""
+def ripple(t: np.ndarray, y: np.ndarray, last: float = LAST,
+           offset: float = 0.0) -> Tuple[Optional[float], Optional[float]]:
+    """Amplitude and frequency of the strongest oscillation of ``y`` above
+    ``RIPPLE_CUTOFF`` over the ``last`` seconds that end ``offset`` seconds
+    before the end of the run: the peak of a flat-top-windowed spectrum of the
+    linearly detrended samples (amplitude exact to < 0.1 % for a sinusoid, and
+    blind to the slow motion of a tracking run). ``(None, None)`` when the run
+    is shorter than the window."""
     h = float(t[1] - t[0])
-    n = max(3, int(round(RIPPLE_WINDOW / h)) | 1)            # odd, centred
-    if t.size < n + 2:
-        return {"theta_ripple": None, "theta_ripple_frequency": None}
-    c = np.concatenate([[0.0], np.cumsum(y)])
-    mean = (c[n:] - c[:-n]) / n                              # mean of y[i .. i+n-1]
-    half = n // 2
-    fast = y[half:half + mean.size] - mean
-    tt = t[half:half + mean.size]
-    fast = fast[tt >= t[0] + RIPPLE_FROM]
-    if fast.size < n:
-        return {"theta_ripple": None, "theta_ripple_frequency": None}
-    spectrum = np.abs(np.fft.rfft(fast - fast.mean()))
-    freq = np.fft.rfftfreq(fast.size, h)
-    return {"theta_ripple": float(np.max(np.abs(fast))),
-            "theta_ripple_frequency": float(freq[1 + int(np.argmax(spectrum[1:]))])}
+    end = t[-1] - offset
+    mask = (t >= end - last - 1e-9 * last) & (t <= end + 1e-9 * last)
+    if t[-1] - t[0] < offset + last or mask.sum() < 64:
+        return None, None
+    from scipy.signal.windows import flattop
+    seg = y[mask]
+    k = np.arange(seg.size, dtype=float)
+    seg = seg - np.polyval(np.polyfit(k, seg, 1), k)
+    window = flattop(seg.size, sym=False)
+    spectrum = np.abs(np.fft.rfft(seg * window))
+    freq = np.fft.rfftfreq(seg.size, h)
+    i = int(np.argmax(np.where(freq >= RIPPLE_CUTOFF, spectrum, -1.0)))
+    return float(2.0 * spectrum[i] / window.sum()), float(freq[i])
 
 
 def _trace(result: np.ndarray, applied_fx: str, step: float) -> np.ndarray:
@@ -183,7 +177,7 @@ def _execute(spec: C.RunSpec, step: float, archive: str, out: Dict[str, object])
         out["stop_time"] = stop
         run = run_system(system, RunOptions(assignments=list(spec.assignments), step_size=step,
                                             stop_time=stop, progress=False))
-        applied_fx = _source_of(system, "attitude.fx") or "horizontal.fx"
+        applied_fx = C.source_of(system, "attitude.fx") or "horizontal.fx"
         out["complete"] = run.complete
         out["time_reached"] = run.time_reached
         out["error"] = None if run.error is None else str(run.error)
@@ -325,7 +319,8 @@ def _claims(outcomes) -> List[Dict[str, object]]:
 
 
 SWEEP_QUANTITIES = ("settling_time_x", "max_abs_alpha", "overshoot_x_percent",
-                    "residual_alpha_last", "min_cable_tension", "max_abs_theta")
+                    "residual_alpha_last", "min_cable_tension", "max_abs_theta", "theta_ripple",
+                    "theta_ripple_frequency")
 
 
 def _point(outcome) -> Dict[str, object]:
@@ -346,7 +341,9 @@ def _sweep(outcomes) -> Dict[str, object]:
     return {"k_lambda": list(C.SWEEP_K), "curves": curves,
             "fast_attitude": {"run": C.FAST_ATTITUDE_KEY, "kptheta": C.FAST_ATTITUDE[0],
                               "kdtheta": C.FAST_ATTITUDE[1], "l": C.SWEEP_LENGTHS[0][0],
-                              "k_lambda": C.SWEEP_K[-1], **_point(outcomes[C.FAST_ATTITUDE_KEY])}}
+                              "k_lambda": C.SWEEP_K[-1], **_point(outcomes[C.FAST_ATTITUDE_KEY])},
+            "no_switching": {"run": C.NO_SWITCHING_KEY, "l": C.SWEEP_LENGTHS[0][0],
+                             "k_lambda": C.SWEEP_K[-1], **_point(outcomes[C.NO_SWITCHING_KEY])}}
 
 
 def _step_check(outcomes) -> Dict[str, object]:
@@ -373,7 +370,10 @@ def _residuals(outcomes, specs) -> Dict[str, object]:
     others = [{"run": k, "case": specs[k].label,
                **{q: _value(outcomes, k, q) for q in keys}}
               for k in ("table4/pflc", "table4/zvdd_fx", "fig9/smc", "fig9/pflc")]
-    return {"chatter": chatter, "robustness": robust, "others": others}
+    cycle_keys = keys + ("theta_ripple", "theta_ripple_before", "theta_ripple_frequency", "fx_chatter")
+    limit_cycle = [{"run": k, "case": specs[k].label, **{q: _value(outcomes, k, q) for q in cycle_keys}}
+                   for k in C.LIMIT_CYCLE_RUNS]
+    return {"chatter": chatter, "robustness": robust, "others": others, "limit_cycle": limit_cycle}
 
 
 LIMIT_QUANTITIES = ("min_cable_tension", "max_abs_theta", "min_fz", "min_vertical_thrust",
@@ -518,7 +518,7 @@ def figures(out: Path, specs, outcomes, results) -> Dict[str, str]:
          ("σ peak-to-peak, last 5 s [m/s]", {"SMC": (phis, [r["sigma_chatter"] for r in chatter])}, True),
          ("x settling time [s]", {"SMC": (phis, [r["settling_time_x"] for r in chatter])}, False)],
         "boundary layer φ [m/s] (φ = 0, pure sign, drawn at 1e-5)", out / "fig_chatter_phi.png",
-        logx=True, title="SMC chatter against the boundary layer (Table 4 case)")
+        logx=True, title="SMC residual oscillation against the boundary layer (Table 4 case)")
     written["chatter"] = "fig_chatter_phi.png"
     series = {}
     for c, label in (("zvdd", "ZVDD on x_ref"), ("smc", "SMC (k_λ = 0.5)")):

@@ -160,7 +160,7 @@ def _limits(limits: Dict[str, object], labels: Dict[str, str]) -> List[str]:
 def _point(p: Dict[str, object]) -> str:
     if not p["complete"]:
         return f"cable slack at t = {num(p['failed_at'])} s"
-    return f"{num(p['settling_time_x'])} / {num(p['max_abs_alpha'])}"
+    return f"{num(p['settling_time_x'])} / {num(p['max_abs_alpha'])} / {num(p['theta_ripple'])}"
 
 
 def _sweep(sweep: Dict[str, object], figure: Optional[str], step: float) -> List[str]:
@@ -169,58 +169,125 @@ def _sweep(sweep: Dict[str, object], figure: Optional[str], step: float) -> List
              f"{', '.join(f'{k:g}' for k in sweep['k_lambda'])} (step {ms(step)}, see Numerics) "
              "shows the trade-off the paper's two choices (k_λ = 1 and 0.5) sit on: slower poles "
              "swing less and settle later.", ""]
-    header = ["k_λ"] + [f"l = {c['l']:g} m, m = {c['m']:g}: t_s [s] / max |α| [rad]"
-                        for c in sweep["curves"]]
+    header = ["k_λ"] + [f"l = {c['l']:g} m, m = {c['m']:g}: t_s [s] / max |α| [rad] / "
+                        "θ ripple [rad]" for c in sweep["curves"]]
     rows = [[f"{k:g}"] + [_point(c["points"][i]) for c in sweep["curves"]]
             for i, k in enumerate(sweep["k_lambda"])]
     lines += _table(header, rows)
     fast = sweep["fast_attitude"]
     failed = [(c["l"], p) for c in sweep["curves"] for p in c["points"] if not p["complete"]]
+    nosw = sweep["no_switching"]
     if failed:
-        lines += ["Where the cable goes slack the closed loop has lost stability: the swing grows "
-                  "until the taut-cable model no longer applies and the plant FMU refuses to step. "
-                  f"The cause is the attitude loop's lag: the same case (l = {fast['l']:g} m, "
-                  f"k_λ = {fast['k_lambda']:g}) with a faster attitude loop (kpθ = {fast['kptheta']:g}, "
-                  f"kdθ = {fast['kdtheta']:g}, poles at −40 instead of −20 rad/s) "
-                  + (f"settles in {num(fast['settling_time_x'])} s with max |α| = "
-                     f"{num(fast['max_abs_alpha'])} rad" if fast["complete"] else
-                     f"fails as well (at t = {num(fast['failed_at'])} s)")
-                  + ". The inner loop must stay several times faster than the surface's poles.", ""]
+        text = ("Where the cable goes slack the closed loop has lost stability: the swing grows "
+                "until the taut-cable model no longer applies and the plant FMU refuses to step. At "
+                f"l = {fast['l']:g} m, k_λ = {fast['k_lambda']:g} ")
+        if nosw["complete"]:
+            text += (f"the run without the switching term (η2 = 0) settles ({num(nosw['settling_time_x'])} s), "
+                     "so the switching limit cycle above grew into the loss of the cable")
+        else:
+            text += (f"the run without the switching term (η2 = 0) fails too (at t = "
+                     f"{num(nosw['failed_at'])} s): the linear loop itself is unstable")
+        text += (f"; with a faster attitude loop (kpθ = {fast['kptheta']:g}, kdθ = {fast['kdtheta']:g}, "
+                 "poles at −40 instead of −20 rad/s) it "
+                 + (f"settles in {num(fast['settling_time_x'])} s with max |α| = "
+                    f"{num(fast['max_abs_alpha'])} rad" if fast["complete"] else
+                    f"fails as well (at t = {num(fast['failed_at'])} s)")
+                 + ". The surface's poles (−k_λ √(g/l)) must stay well below the attitude loop's "
+                 "bandwidth, which the SMC's design model does not contain.")
+        lines += [text, ""]
     return lines + _figure(figure, "Settling time against max swing for each cable length; "
                            "points labelled with k_λ (failed runs are left out).")
 
 
-def _residuals(res: Dict[str, object], figures: Dict[str, str]) -> List[str]:
+def _limit_cycle(rows: Sequence[Dict[str, object]], figures: Dict[str, str]) -> List[str]:
+    """The SMC's residual across designs: a relay limit cycle through the attitude lag."""
+    r = {row["run"]: row for row in rows}
+    k05, k05_phi = r["table4/smc"], r["chatter/phi0.001"]
+    base, narrow, wide, fast = (r["uncertainty/nominal"], r["limit/phi0.001"], r["limit/phi0.01"],
+                                r["limit/fast_attitude"])
+    if any(x["theta_ripple"] is None for x in (k05, base, narrow, wide, fast)):
+        return []
+    steady = (base["theta_ripple_before"] is not None
+              and abs(base["theta_ripple"] - base["theta_ripple_before"]) < 0.1 * base["theta_ripple"])
+
+    def removed(x, ref):
+        return x["theta_ripple"] < 0.01 * ref["theta_ripple"]
+
+    narrow_text = ("removes it" if removed(narrow, base) else
+                   f"leaves it ({num(narrow['theta_ripple'])} rad)")
+    wide_text = ("removes it" if removed(wide, base) else "does not remove it either") + \
+        f" ({num(wide['theta_ripple'])} rad)"
+    freqs = [x["theta_ripple_frequency"] for x in rows
+             if x["theta_ripple"] is not None and x["run"] != "limit/fast_attitude"
+             and x["theta_ripple"] > 1e-5]
+    lines = [f"- **The SMC's residual, across designs** (table below): the pitch of every SMC run "
+             f"with φ = 0 ends in a small oscillation at {num(min(freqs))}–{num(max(freqs))} Hz that "
+             + ("does not decay" if steady else "changes") +
+             f" (at k_λ = 1: {num(base['theta_ripple'])} rad over the last 5 s, "
+             f"{num(base['theta_ripple_before'])} rad over the 5 s before). It grows with the pole "
+             f"speed: {num(k05['theta_ripple'])} rad at k_λ = 0.5 (Table 4), "
+             f"{num(base['theta_ripple'])} rad at k_λ = 1 (§4.3, same l and m), with fx "
+             f"oscillating by {num(base['fx_chatter'])} N peak-to-peak and the payload by "
+             f"{num(base['residual_alpha_last'])} rad. A boundary layer φ = 0.001 "
+             + ("removes it at k_λ = 0.5" if removed(k05_phi, k05) else "does not remove it at k_λ = 0.5")
+             + f" but at k_λ = 1 {narrow_text}; φ = 0.01 {wide_text}. So it is the switching term "
+             "again, with a σ band that widens as the poles get faster. A faster attitude loop "
+             f"(kpθ = 1600, kdθ = 80) moves it from {num(base['theta_ripple_frequency'])} to "
+             f"{num(fast['theta_ripple_frequency'])} Hz and shrinks it to {num(fast['theta_ripple'])} rad: "
+             "the lag it circulates through is the attitude loop's, which the SMC's design model "
+             "(no attitude dynamics) does not contain. The θ ripple column of the k_λ sweep shows "
+             "it growing with k_λ.", ""]
+    lines += _table(("case", "θ ripple last 5 s [rad]", "θ ripple 5 s before [rad]", "frequency [Hz]",
+                     "fx p-p last 5 s [N]", "residual |α| last 5 s [rad]"),
+                    ((f"{x['case']} ({x['run']})", num(x["theta_ripple"]), num(x["theta_ripple_before"]),
+                      num(x["theta_ripple_frequency"]), num(x["fx_chatter"]),
+                      num(x["residual_alpha_last"])) for x in rows))
+    lines += _figure(figures.get("limit_cycle"), "§4.3's nominal SMC (k_λ = 1, l = m = 0.5) as "
+                     "shipped, with boundary layers φ = 0.001 and 0.01, and with a faster attitude "
+                     "loop.")
+    return lines
+
+
+def _residuals(res: Dict[str, object], figures: Dict[str, str], runs: Dict[str, object]) -> List[str]:
     chatter = res["chatter"]
     base = chatter[0]
+    cycle = {r["run"]: r for r in res["limit_cycle"]}
     lines = ["### Residual swing and where it comes from", "",
              "Residual swing is measured after the settling time and over the last 5 s of the "
              "run. Its sources differ by controller:", ""]
     cured = [r for r in chatter[1:] if r["residual_alpha_last"] is not None
              and base["residual_alpha_last"] and r["residual_alpha_last"] < 0.01 * base["residual_alpha_last"]]
-    text = (f"- **SMC**: with φ = 0 the switching term η2 sign(σ)/den flips at the communication "
-            f"step once σ is inside its reaching band: σ chatters with a peak-to-peak of "
+    reference = (runs["table4/smc"].get("reference") or {}).get("relative") or {}
+    continuous = reference.get("residual_alpha_last")
+    text = (f"- **SMC, Table 4's design (k_λ = 0.5, l = m = 0.5)**: with φ = 0 the switching term "
+            f"η2 sign(σ)/den never rests: σ oscillates with a peak-to-peak of "
             f"{num(base['sigma_chatter'])} m/s, fx with {num(base['fx_chatter'])} N, and the payload "
-            f"keeps {num(base['residual_alpha_last'])} rad of swing in the last 5 s.")
+            f"keeps {num(base['residual_alpha_last'])} rad of swing in the last 5 s. It is not "
+            "chatter at the communication step: the pitch oscillates at "
+            f"{num(cycle['table4/smc']['theta_ripple_frequency'])} Hz")
+    if continuous is not None:
+        text += (f", and the continuous-time closed loop (no step at all) has the same residual to "
+                 f"{pct(continuous, 2)}")
+    text += " — the switching term acting through the attitude loop's lag (a relay limit cycle)."
     if cured:
         first = cured[0]
         dts = (first["settling_time_x"] - base["settling_time_x"]) / base["settling_time_x"]
-        text += (f" A boundary layer φ = {first['phi']:g} m/s (wider than the chatter band) removes "
-                 f"it ({num(first['residual_alpha_last'])} rad) and changes t_s by {pct(dts, 2)}; "
+        text += (f" A boundary layer φ = {first['phi']:g} m/s (wider than σ's band) removes it "
+                 f"({num(first['residual_alpha_last'])} rad) and changes t_s by {pct(dts, 2)}; "
                  "wider layers slow the approach to the surface and cost settling time.")
     else:
         text += " None of the boundary layers tried removes it."
     lines += [text,
               f"- After t_s the SMC's payload still swings up to {num(base['residual_alpha'])} rad: "
-              "the tail of the transient, not chatter (the paper reports no residual for the SMC).",
-              ""]
+              "the tail of the transient (the paper reports no residual for the SMC).", ""]
     lines += _table(("φ [m/s]", "residual |α| last 5 s [rad]", "residual |α| after t_s [rad]",
                      "σ p-p [m/s]", "fx p-p [N]", "t_s [s]", "max |α| [rad]"),
                     ((f"{r['phi']:g}", num(r["residual_alpha_last"]), num(r["residual_alpha"]),
                       num(r["sigma_chatter"]), num(r["fx_chatter"]), num(r["settling_time_x"]),
                       num(r["max_abs_alpha"])) for r in chatter))
-    lines += _figure(figures.get("chatter"), "SMC chatter and settling time against the boundary "
-                     "layer φ (Table 4's case, l = m = 0.5, k_λ = 0.5).")
+    lines += _figure(figures.get("chatter"), "SMC residual oscillation and settling time against "
+                     "the boundary layer φ (Table 4's case, l = m = 0.5, k_λ = 0.5).")
+    lines += _limit_cycle(res["limit_cycle"], figures)
     rob = res["robustness"]
     z = {r["omega_error"]: r for r in rob if r["controller"] == "zvdd"}
     s = {r["omega_error"]: r for r in rob if r["controller"] == "smc"}
@@ -241,11 +308,11 @@ def _residuals(res: Dict[str, object], figures: Dict[str, str]) -> List[str]:
               f"- **SMC designed for the same wrong ω** (its model cable length l = g/ω²): residual "
               f"{num(s[-0.3]['residual_alpha_last'])} / {num(s[0.0]['residual_alpha_last'])} / "
               f"{num(s[0.3]['residual_alpha_last'])} rad at −30 / 0 / +30 %: its residual is its "
-              "chatter, whatever ω it assumes.",
+              "switching oscillation, whatever ω it assumes.",
               f"- So the paper's argument (feedforward shaping needs a known ω, feedback does not) "
               f"shows here in the direction of the residual, not in its size: even 30 % off, the "
               f"shaper leaves {num(best_smc / worst_zvdd)}× less residual swing than the SMC's "
-              f"chatter.{cured_text} The transient suffers from a wrong ω in both: at −30 / +30 % "
+              f"switching oscillation.{cured_text} The transient suffers from a wrong ω in both: at −30 / +30 % "
               f"the max swing changes by {pct(swing['zvdd'][-0.3], 0)} / {pct(swing['zvdd'][0.3], 0)} "
               f"for the shaper and by {pct(swing['smc'][-0.3], 0)} / {pct(swing['smc'][0.3], 0)} for "
               "the SMC (whose pole placement moves with its ω).", ""]
@@ -311,19 +378,13 @@ def _timings(timings: Dict[str, object], n_runs: int) -> List[str]:
 
 
 def _tracking_notes(runs: Dict[str, object]) -> List[str]:
-    m = {k: (runs[k]["metrics"] or {}) for k in ("tracking", "tracking/phi", "tracking/fast_attitude")}
-    if any(v.get("theta_ripple") is None for v in m.values()):
+    m = runs["tracking"]["metrics"] or {}
+    if m.get("theta_ripple") is None:
         return []
-    base, phi, fast = m["tracking"], m["tracking/phi"], m["tracking/fast_attitude"]
-    return [f"The pitch (and with it fx) carries a ripple of {num(base['theta_ripple'])} rad at "
-            f"{num(base['theta_ripple_frequency'])} Hz while tracking (visible in Fig. 7). It is not "
-            f"the switching term: with a boundary layer φ = 0.001 it is {num(phi['theta_ripple'])} rad. "
-            f"It is a mode of the horizontal loop with the attitude loop: with a faster attitude loop "
-            f"(kpθ = 1600, kdθ = 80) it becomes {num(fast['theta_ripple'])} rad at "
-            f"{num(fast['theta_ripple_frequency'])} Hz. The SMC's design model has no attitude "
-            "dynamics, so the surface cannot account for it; the tracking error and swing change "
-            f"little (max |α| {num(base['max_abs_alpha'])} / {num(phi['max_abs_alpha'])} / "
-            f"{num(fast['max_abs_alpha'])} rad).", ""]
+    return [f"The pitch (and with it fx) carries a ripple of {num(m['theta_ripple'])} rad at "
+            f"{num(m['theta_ripple_frequency'])} Hz while tracking (visible in Fig. 7): the "
+            "oscillation of the SMC with k_λ = 1 at l = 0.5 m that §4.3's step runs show too; "
+            "its source is traced under \"Residual swing\" below.", ""]
 
 
 def _notes(key: str, table: Dict[str, object], runs: Dict[str, object]) -> List[str]:
@@ -408,7 +469,7 @@ def render(results: Dict[str, object], figures: Dict[str, str], timings: Dict[st
     labels = {k: r["label"] for k, r in results["runs"].items()}
     lines += _limits(beyond["limits"], labels)
     lines += _sweep(beyond["sweep"], figures.get("sweep"), settings["sweep_step"])
-    lines += _residuals(beyond["residuals"], figures)
+    lines += _residuals(beyond["residuals"], figures, results["runs"])
     lines += _numerics(results)
     lines += _timings(timings, len(results["runs"]))
     return "\n".join(lines).rstrip() + "\n"
