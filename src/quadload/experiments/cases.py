@@ -92,6 +92,12 @@ LIMIT_CYCLE_RUNS = ("table4/smc", "chatter/phi0.001", "table3/l1", "uncertainty/
 OMEGA_ERRORS = (-0.3, 0.0, 0.3)
 
 
+#: A faster attitude loop (critically damped at -40 rad/s instead of -20).
+FAST_ATTITUDE = (1600.0, 80.0)
+FAST_ATTITUDE_KEY = "sweep/fast_attitude"
+NO_SWITCHING_KEY = "sweep/no_switching"
+
+
 def sweep_key(l: float, k_lambda: float) -> str:
     return f"sweep/l{l:g}/k{k_lambda:g}"
 
@@ -187,12 +193,6 @@ def runs(sweep_step: float) -> List[RunSpec]:
                                                        ("attitude.kdtheta", FAST_ATTITUDE[1])),
                      step=sweep_step))
     return r
-
-
-#: A faster attitude loop (critically damped at -40 rad/s instead of -20).
-FAST_ATTITUDE = (1600.0, 80.0)
-FAST_ATTITUDE_KEY = "sweep/fast_attitude"
-NO_SWITCHING_KEY = "sweep/no_switching"
 
 
 def is_sweep(key: str) -> bool:

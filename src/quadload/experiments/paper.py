@@ -99,7 +99,7 @@ def ripple(t: np.ndarray, y: np.ndarray, last: float = LAST,
     is shorter than the window."""
     h = float(t[1] - t[0])
     end = t[-1] - offset
-    mask = (t >= end - last - 1e-9 * last) & (t <= end + 1e-9 * last)
+    mask = (t >= end - last - 0.5 * h) & (t <= end + 0.5 * h)
     if t[-1] - t[0] < offset + last or mask.sum() < 64:
         return None, None
     from scipy.signal.windows import flattop
@@ -118,7 +118,7 @@ def _trace(result: np.ndarray, applied_fx: str, step: float) -> np.ndarray:
     rows = result[::stride]
     if rows["time"][-1] != result["time"][-1]:
         rows = np.concatenate([rows, result[-1:]])
-    fields = [f for f in TRACE_FIELDS if f in result.dtype.names or f == "horizontal.fx"]
+    fields = [f for f in TRACE_FIELDS if f in result.dtype.names]
     trace = np.empty(rows.shape[0], dtype=[(f, "f8") for f in fields])
     for f in fields:
         trace[f] = rows[applied_fx if f == "horizontal.fx" else f]
