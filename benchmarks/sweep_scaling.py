@@ -55,10 +55,29 @@ def _grid(points: int):
     return nl, points // nl
 
 
+def tree_cpu() -> float:
+    """CPU seconds used so far by this process and its live descendants
+    (Dask's nannies, workers and their co-simulation children; pool processes)."""
+    import psutil
+    me = psutil.Process()
+    total = 0.0
+    for p in [me] + me.children(recursive=True):
+        try:
+            t = p.cpu_times()
+            total += t.user + t.system
+        except psutil.Error:
+            pass
+    return total
+
+
 def timed(fn):
+    """(wall seconds, CPU seconds of the process tree, value); the CPU share
+    ``cpu / wall`` says how many cores the run actually got on a shared machine."""
+    c = tree_cpu()
     t = time.perf_counter()
     value = fn()
-    return time.perf_counter() - t, value
+    wall = time.perf_counter() - t
+    return wall, tree_cpu() - c, value
 
 
 def dask_client(workers: int):
@@ -118,43 +137,46 @@ def main(argv=None) -> int:
     runs = {k: [] for k in ("serial", "dask1", "dask2", "pool2")}
     for rnd in range(args.repeat):
         # serial: this process, one point after the other (no Dask)
-        t, outcome = timed(lambda: run_sweep(spec, tmp / f"serial{rnd}.parquet", workers=0, progress=False))
+        t, cpu, outcome = timed(lambda: run_sweep(spec, tmp / f"serial{rnd}.parquet", workers=0,
+                                                   progress=False))
         assert outcome.counts.get("ok") == len(points), outcome.counts
-        runs["serial"].append({"s": t, "task_mean_s": sum_task_time(outcome) / len(points)})
-        print(f"[{rnd}] serial           {t:7.2f} s   ({t / len(points):.3f} s per point)")
+        runs["serial"].append({"s": t, "cores": cpu / t, "task_mean_s": sum_task_time(outcome) / len(points)})
+        print(f"[{rnd}] serial           {t:7.2f} s   ({t / len(points):.3f} s per point; {cpu / t:.2f} cores)")
 
         # Dask LocalCluster, 1 and 2 workers
         for n in (1, 2):
-            t_start, (cluster, client) = timed(lambda: dask_client(n))
+            t_start, _, (cluster, client) = timed(lambda: dask_client(n))
             try:
-                t, outcome = timed(lambda: run_sweep(spec, tmp / f"dask{n}_{rnd}.parquet", client=client,
-                                                     progress=False))
+                t, cpu, outcome = timed(lambda: run_sweep(spec, tmp / f"dask{n}_{rnd}.parquet", client=client,
+                                                          progress=False))
                 assert outcome.counts.get("ok") == len(points), outcome.counts
                 overhead = (n * t - sum_task_time(outcome)) / len(points)
                 noop_s = dask_noop(client, args.noop)
             finally:
                 client.close()
                 cluster.close()
-            runs[f"dask{n}"].append({"s": t, "startup_s": t_start, "overhead_per_task_s": overhead,
-                                     "noop_per_task_s": noop_s})
-            print(f"[{rnd}] dask {n} worker{'s' if n > 1 else ' '}  {t:7.2f} s   (start-up {t_start:.1f} s; "
-                  f"{overhead * 1e3:.1f} ms/task outside the tasks; {noop_s * 1e3:.2f} ms per no-op task)")
+            runs[f"dask{n}"].append({"s": t, "cores": cpu / t, "startup_s": t_start,
+                                     "overhead_per_task_s": overhead, "noop_per_task_s": noop_s})
+            print(f"[{rnd}] dask {n} worker{'s' if n > 1 else ' '}  {t:7.2f} s   ({cpu / t:.2f} cores; start-up "
+                  f"{t_start:.1f} s; {overhead * 1e3:.1f} ms/task outside the tasks; "
+                  f"{noop_s * 1e3:.2f} ms per no-op task)")
 
         # bare process pool, 2 processes (spawned like Dask's workers)
         with cf.ProcessPoolExecutor(2, mp_context=multiprocessing.get_context("spawn")) as pool:
             list(pool.map(noop, [{"id": "warm"}] * 2))
-            t0 = time.perf_counter()
-            rows = list(pool.map(run_point, tasks, [paths[tk["digest"]] for tk in tasks]))
-            t = time.perf_counter() - t0
+            t, cpu, rows = timed(lambda: list(pool.map(run_point, tasks, [paths[tk["digest"]] for tk in tasks])))
             assert all(r["status"] == "ok" for r in rows)
             pool_noop_s = pool_noop(pool, args.noop)
         overhead = (2 * t - sum(r["wall_time"] for r in rows)) / len(points)
-        runs["pool2"].append({"s": t, "overhead_per_task_s": overhead, "noop_per_task_s": pool_noop_s})
-        print(f"[{rnd}] process pool 2   {t:7.2f} s   ({overhead * 1e3:.1f} ms/task outside the tasks; "
-              f"{pool_noop_s * 1e3:.2f} ms per no-op task)")
+        runs["pool2"].append({"s": t, "cores": cpu / t, "overhead_per_task_s": overhead,
+                              "noop_per_task_s": pool_noop_s})
+        print(f"[{rnd}] process pool 2   {t:7.2f} s   ({cpu / t:.2f} cores; {overhead * 1e3:.1f} ms/task "
+              f"outside the tasks; {pool_noop_s * 1e3:.2f} ms per no-op task)")
 
     res["runs"] = runs
     best = {k: min(r["s"] for r in v) for k, v in runs.items()}
+    # cores actually obtained in the best run of each (1 and 2 on an idle machine)
+    res["cores"] = {k: min(v, key=lambda r: r["s"])["cores"] for k, v in runs.items()}
     res["serial_s"] = best["serial"]
     for k in ("dask1", "dask2", "pool2"):
         res[f"{k}_s"] = best[k]
@@ -164,6 +186,12 @@ def main(argv=None) -> int:
     print(f"best of {args.repeat}: serial {best['serial']:.2f} s; speed-up dask 1 worker "
           f"{res['dask1_speedup']:.2f}x, dask 2 workers {res['dask2_speedup']:.2f}x, "
           f"process pool 2 {res['pool2_speedup']:.2f}x")
+    # on a shared machine: the speed-up per core obtained (parallel efficiency)
+    for k in ("dask1", "dask2", "pool2"):
+        res[f"{k}_efficiency"] = res[f"{k}_speedup"] * res["cores"]["serial"] / res["cores"][k]
+    print("cores obtained: " + ", ".join(f"{k} {v:.2f}" for k, v in res["cores"].items())
+          + "; speed-up per core obtained: " + ", ".join(f"{k} {res[k + '_efficiency']:.2f}"
+                                                        for k in ("dask1", "dask2", "pool2")))
     res["dask2_vs_pool2"] = res["dask2_s"] / res["pool2_s"]
     res["dask_minus_pool_noop_per_task_s"] = res["dask2_noop_per_task_s"] - res["pool2_noop_per_task_s"]
     res["loadavg_end"] = os.getloadavg()

@@ -219,6 +219,7 @@ def plot_tradeoff(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path, v
         key = (r["controller"], r[group] if group else None)
         curves.setdefault(key, []).append((_numeric(r[variable]), _numeric(r.get(x)), _numeric(r.get(y))))
     several = len({c for c, _ in curves}) > 1
+    labelled = set()
     for (controller, g), pts in sorted(curves.items(), key=lambda kv: (str(kv[0][0]), kv[0][1])):
         pts.sort()
         k = np.array([p[0] for p in pts])
@@ -231,15 +232,18 @@ def plot_tradeoff(spec: SweepSpec, rows: Sequence[Dict[str, Any]], path: Path, v
         axes[1].plot(k, vy, marker="o", markersize=3, color=line.get_color())
         ok = np.isfinite(vx) & np.isfinite(vy)
         axes[2].plot(vx[ok], vy[ok], marker="o", markersize=3, color=line.get_color())
-        for kk, a, b in zip(k[ok], vx[ok], vy[ok]):
-            axes[2].annotate(f"{kk:g}", (a, b), textcoords="offset points", xytext=(3, 3), fontsize=6)
+        if controller not in labelled:     # the values along the first curve of each controller
+            labelled.add(controller)
+            for kk, a, b in zip(k[ok], vx[ok], vy[ok]):
+                axes[2].annotate(f"{kk:.3g}", (a, b), textcoords="offset points", xytext=(4, 2),
+                                 fontsize=6.5, color=line.get_color())
     axes[0].set_xlabel(_label(spec, variable))
     axes[0].set_ylabel(LABELS.get(x, x))
     axes[1].set_xlabel(_label(spec, variable))
     axes[1].set_ylabel(LABELS.get(y, y))
     axes[2].set_xlabel(LABELS.get(x, x))
     axes[2].set_ylabel(LABELS.get(y, y))
-    axes[2].set_title(f"trade-off (labels: {_label(spec, variable)})", fontsize=9)
+    axes[2].set_title(f"trade-off along {_label(spec, variable)} (labelled on the first curve)", fontsize=9)
     for ax in axes:
         ax.grid(True, linewidth=0.3)
     if curves:
