@@ -11,6 +11,7 @@ every metric of a failed point) are nulls.
 """
 from __future__ import annotations
 
+import csv
 import json
 import math
 from pathlib import Path
@@ -81,7 +82,8 @@ class Results:
         where = str(self.path)
         try:
             if _is_csv(self.path):
-                header = self.path.open(encoding="utf-8").readline().strip().split(",")
+                with self.path.open(encoding="utf-8", newline="") as f:
+                    header = next(csv.reader(f), [])
                 types = {f.name: f.type for f in self.schema if f.name in header}
                 table = pa.csv.read_csv(self.path, convert_options=pa.csv.ConvertOptions(
                     column_types=types, strings_can_be_null=True))

@@ -42,7 +42,8 @@ and the key.
 The points: controllers in the order given, then the grid's product, then
 the Monte-Carlo samples. Each point has an ``id``, a hash of what determines
 its run (controller, scenario, parameter set, start values, stop time, step,
-algorithm), so an interrupted sweep resumes by id.
+algorithm), so an interrupted sweep resumes by id. The id does not cover the
+FMUs themselves: after changing a model, write the results to a new file.
 """
 from __future__ import annotations
 
