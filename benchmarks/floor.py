@@ -33,7 +33,11 @@ from fmpy import extract, read_model_description
 from fmpy.fmi2 import FMU2Slave
 
 from quadload.master import graph
-from quadload.master.instance import is_pythonfmu
+try:
+    from quadload.master.instance import is_pythonfmu
+except ImportError:         # an older quadload (for a before/after comparison)
+    def is_pythonfmu(unzip_dir) -> bool:
+        return (Path(unzip_dir) / "resources" / "slavemodule.txt").is_file()
 
 c_double, c_int, c_uint, c_size_t, c_void_p = (ctypes.c_double, ctypes.c_int, ctypes.c_uint,
                                                ctypes.c_size_t, ctypes.c_void_p)
