@@ -304,6 +304,13 @@ class GaussSeidel(Algorithm):
         evaluated = set(schedule.evaluation_order)
         self.phase2 = [(_Loop.entry(slots[n], fast(slots[n])), n in evaluated)
                        for n in schedule.step_order]
+        # what ``run`` needs, prepared once (it is called once per chunk):
+        # in phase 2 an evaluated slot only steps (its inputs and outputs are
+        # phase 1's); the others are fed, step and are read
+        self.phase2_lean = [(entry[0], entry[10], entry[13], None if evaluated else entry)
+                            for entry, evaluated in self.phase2]
+        self.finite_sum = _finite_sum(wiring.values)
+        self.call_args = (ctypes.c_double(0.0), ctypes.c_double(0.0), ctypes.c_int(1))
 
     def evaluate(self, previous) -> None:
         """Phase 1 at the current communication point."""
@@ -326,18 +333,14 @@ class GaussSeidel(Algorithm):
     def run(self, t0, h, k_start, k_stop, observe, stride, manipulate, last=True):
         values = self.values
         view = self.view
-        finite_sum = _finite_sum(values)
+        finite_sum = self.finite_sum
         phase1 = self.phase1
-        # phase 2: an evaluated slot only steps (its inputs and outputs are
-        # phase 1's); the others are fed, step and are read
-        phase2 = [(entry[0], entry[10], entry[13], None if evaluated else entry)
-                  for entry, evaluated in self.phase2]
+        phase2 = self.phase2_lean
         needs_previous = self.needs_previous
         previous = self.previous if needs_previous else values
         copyto = np.copyto
-        t_c = ctypes.c_double(t0)
-        h_c = ctypes.c_double(h)
-        true = ctypes.c_int(1)
+        t_c, h_c, true = self.call_args
+        h_c.value = h
         next_manipulation = manipulate(None)
         for k in range(k_start, k_stop):
             self.k = k
@@ -413,6 +416,8 @@ class Jacobi(Algorithm):
         self.entries = [_Loop.entry(slots[n], slots[n].scale is None) for n in schedule.step_order]
         self.snapshot = wiring.values.copy()
         self.snapshot_view = _view(self.snapshot)
+        self.finite_sum = _finite_sum(wiring.values)
+        self.call_args = (ctypes.c_double(0.0), ctypes.c_double(0.0), ctypes.c_int(1))
         #: initialisation rounds, as libcosim counts them: one per FMU and
         #: one per connection with a linear transformation
         self.rounds = len(slots) + transformations
@@ -443,12 +448,11 @@ class Jacobi(Algorithm):
         values = self.values
         snapshot = self.snapshot
         view = self.snapshot_view
-        finite_sum = _finite_sum(values)
+        finite_sum = self.finite_sum
         copyto = np.copyto
         entries = self.entries
-        t_c = ctypes.c_double(t0)
-        h_c = ctypes.c_double(h)
-        true = ctypes.c_int(1)
+        t_c, h_c, true = self.call_args
+        h_c.value = h
         next_manipulation = manipulate(None)
         if k_start == 0:
             observe(0, t0)
