@@ -26,7 +26,8 @@ from .sweep_task import archive_file_name, worker_info
 
 
 class ArchivePlugin(WorkerPlugin):
-    """Writes scenario archives into each worker's local directory."""
+    """Writes scenario archives into each worker's local directory; ends the
+    worker's co-simulation child when the worker closes."""
 
     def __init__(self, archives: Dict[str, bytes]):
         self.archives = dict(archives)
@@ -41,6 +42,10 @@ class ArchivePlugin(WorkerPlugin):
                 tmp = target.with_name(f".{target.name}.{os.getpid()}.tmp")
                 tmp.write_bytes(data)
                 os.replace(tmp, target)
+
+    def teardown(self, worker) -> None:
+        from .sweep_task import close_child
+        close_child()
 
 
 def start_client(scheduler: Optional[str], workers: Optional[int], stack: ExitStack) -> Client:

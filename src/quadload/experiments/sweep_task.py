@@ -182,6 +182,15 @@ def run_point_isolated(task: Dict[str, Any], archive: Union[None, str, os.PathLi
             return row
 
 
+def close_child() -> None:
+    """End this process's co-simulation child, if any (a worker's teardown)."""
+    global _child
+    with _child_lock:
+        if _child is not None:
+            _child.close()
+            _child = None
+
+
 def _child_main() -> None:
     """The child's loop: a length-prefixed pickle of ``(task, archive)`` in,
     one of the row out; ends at EOF. Anything an FMU prints goes to stderr."""
