@@ -65,8 +65,19 @@ def accelerations(M: float, m: float, D: float, Mml: float, Ml: float, g: float,
 
 
 def products(p: PlantParameters) -> Tuple[float, float, float]:
-    """``(D, Mml, Ml) = (M (M + m), M m l, M l)`` for ``accelerations``."""
-    return p.M * (p.M + p.m), p.M * p.m * p.l, p.M * p.l
+    """``(D, Mml, Ml) = (M (M + m), M m l, M l)`` for ``accelerations``
+    (remembered for the parameters of the last call: a simulation passes the
+    same ``PlantParameters`` object at every step)."""
+    global _products_of
+    last, found = _products_of
+    if p is last:
+        return found
+    found = (p.M * (p.M + p.m), p.M * p.m * p.l, p.M * p.l)
+    _products_of = (p, found)
+    return found
+
+
+_products_of: Tuple[object, Tuple[float, float, float]] = (None, (0.0, 0.0, 0.0))
 
 
 def accelerations_from_forces(p: PlantParameters, alpha: float, dalpha: float,
