@@ -146,3 +146,17 @@ def test_fmu_failure_keeps_partial_results(fmu_paths, tmp_path):
     assert rows[0].startswith("time,")
     assert abs(float(rows[-1].split(",")[0]) - 0.499) < 1e-9     # the last good step
     assert len(run.result) == len(rows) - 1
+
+
+def test_repeated_runs_reuse_the_loaded_fmu_libraries(fmu_paths):
+    """Each distinct FMU is unpacked once per process, so a second run loads
+    the same libraries instead of new copies (sweeps run thousands)."""
+    def mapped_libraries():
+        with open("/proc/self/maps") as maps:
+            return {line.split()[-1] for line in maps if line.rstrip().endswith(".so")
+                    and "quadload-fmus-" in line}
+    run_system(smc_loop(fmu_paths, stop_time=0.01))
+    before = mapped_libraries()
+    for _ in range(3):
+        assert run_system(smc_loop(fmu_paths, stop_time=0.01)).complete
+    assert mapped_libraries() == before and len(before) == 8     # 4 guards + 4 pythonfmu libs

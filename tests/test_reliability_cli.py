@@ -45,11 +45,31 @@ def archives(tmp_path_factory, fmu_paths):
 
 @pytest.fixture
 def private_tmp(tmp_path, monkeypatch):
-    """Temporary directories of this test go to one folder, so leftovers show."""
+    """Temporary directories of this test go to one folder, so leftovers show.
+    The process's folder of unpacked FMUs (``quadload.master.unpacked``, one
+    copy per distinct FMU, removed at exit) is the one thing allowed to stay;
+    ``Leftovers`` looks past it."""
+    from quadload.master import unpacked
     folder = tmp_path / "private-tmp"
     folder.mkdir()
     monkeypatch.setattr(tempfile, "tempdir", str(folder))
-    return folder
+    unpacked.clear()
+    yield Leftovers(folder)
+    unpacked.clear()
+
+
+class Leftovers:
+    """``iterdir()`` of the private temporary folder, without the FMU cache."""
+
+    def __init__(self, folder):
+        self.folder = folder
+
+    def iterdir(self):
+        from quadload.master import unpacked
+        return [p for p in self.folder.iterdir() if p != unpacked.folder()]
+
+    def __truediv__(self, other):
+        return self.folder / other
 
 
 def cli(capsys, *argv):

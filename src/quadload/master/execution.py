@@ -22,7 +22,6 @@ import os
 import re
 import signal
 import sys
-import tempfile
 import threading
 import time as _time
 from dataclasses import dataclass, field, replace
@@ -40,6 +39,7 @@ from . import graph
 from .algorithm import ALGORITHMS, GAUSS_SEIDEL, JACOBI, Algorithm, NonFiniteOutput, Wiring, make_algorithm
 from .instance import FMUCallError, FMUInstance, LogRecord
 from .manipulators import Change, ScheduledChanges
+from .unpacked import unpacked
 from .observers import CSVWriter, Observer, Progress, TimeSeriesRecorder
 
 #: Number of chunks a run is cut into (progress updates, interrupt checks).
@@ -244,15 +244,6 @@ def load_model_descriptions(system: SystemStructure) -> Dict[str, object]:
     return mds
 
 
-def _extract(source: Path, dest: Path) -> Path:
-    try:
-        from ..ssp.archive import safe_extract_fmu
-    except ImportError:
-        from fmpy import extract
-        return Path(extract(str(source), str(dest)))
-    return Path(safe_extract_fmu(source, dest))
-
-
 def _check_python_slave(unzip_dir: Path, fmu: str, where) -> None:
     """pythonfmu's binary crashes its host when the entry script that
     ``resources/slavemodule.txt`` names is missing or declares no slave
@@ -404,14 +395,14 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
     algorithm: Optional[Algorithm] = None
     wiring: Optional[Wiring] = None
     observing = False
-    with tempfile.TemporaryDirectory(prefix="quadload-run-") as tmp, _Interrupts() as ctrl_c:
+    with _Interrupts() as ctrl_c:
         try:
             unzipped: Dict[Path, Path] = {}
             for i, (name, comp) in enumerate(system.components.items()):
                 source = Path(comp.source)
                 if source not in unzipped:
                     try:
-                        unzipped[source] = _extract(source, Path(tmp) / f"fmu{len(unzipped)}")
+                        unzipped[source] = unpacked(source)
                     except SSPError as exc:     # name the component, not a temporary path
                         raise SSPError(f"{source.name}: {exc.reason}",
                                        comp.location or exc.where) from None

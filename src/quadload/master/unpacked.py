@@ -1,0 +1,77 @@
+"""FMUs unpacked once per process and content, shared by the runs.
+
+A shared library loaded from a new path is a new copy in the process, and
+pythonfmu FMUs' libraries stay loaded (our guard pins itself so that its exit
+handler outlives the FMU): a process that ran each co-simulation from a
+freshly unpacked FMU would grow by one copy of every library per run (about
+1.6 MB and 36 memory maps for the four FMUs of ``smc_step``; sweeps and the
+paper run hundreds per process). Unpacking each distinct FMU (by the SHA-256
+of its file) once, into one private temporary folder per process, makes the
+second run load the very same libraries. The folder is removed when the
+process exits (or by ``clear()``).
+"""
+from __future__ import annotations
+
+import atexit
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Dict, Optional
+
+from ..ssp.archive import safe_extract_fmu
+
+_root: Optional[Path] = None
+_root_pid: Optional[int] = None
+_by_digest: Dict[str, Path] = {}
+
+
+def _digest(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def _folder() -> Path:
+    global _root, _root_pid
+    if _root is None or _root_pid != os.getpid() or not _root.is_dir():
+        _root = Path(tempfile.mkdtemp(prefix="quadload-fmus-"))
+        _root_pid = os.getpid()          # a forked child makes its own
+        _by_digest.clear()
+        atexit.register(shutil.rmtree, str(_root), True)
+    return _root
+
+
+def unpacked(fmu: Path) -> Path:
+    """The folder holding ``fmu`` unpacked (checked by ``safe_extract_fmu``)."""
+    root = _folder()
+    key = _digest(Path(fmu))
+    folder = _by_digest.get(key)
+    if folder is None or not folder.is_dir():
+        folder = root / key[:24]
+        if folder.exists():
+            shutil.rmtree(folder)
+        try:
+            safe_extract_fmu(fmu, folder)
+        except BaseException:
+            shutil.rmtree(folder, ignore_errors=True)
+            raise
+        _by_digest[key] = folder
+    return folder
+
+
+def folder() -> Optional[Path]:
+    """This process's folder of unpacked FMUs, if it has one."""
+    return _root if _root_pid == os.getpid() else None
+
+
+def clear() -> None:
+    """Remove the unpacked FMUs (libraries already loaded stay usable)."""
+    global _root
+    if _root is not None and _root_pid == os.getpid():
+        shutil.rmtree(_root, ignore_errors=True)
+    _root = None
+    _by_digest.clear()
