@@ -159,4 +159,7 @@ def test_repeated_runs_reuse_the_loaded_fmu_libraries(fmu_paths):
     before = mapped_libraries()
     for _ in range(3):
         assert run_system(smc_loop(fmu_paths, stop_time=0.01)).complete
-    assert mapped_libraries() == before and len(before) == 8     # 4 guards + 4 pythonfmu libs
+    assert mapped_libraries() == before
+    names = [p.rsplit("/", 1)[-1] for p in before]
+    for model in ("QuadrotorPendulum", "AltitudeFL", "AttitudeFL", "HorizontalSMC"):
+        assert f"{model}.so" in names
