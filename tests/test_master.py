@@ -163,3 +163,18 @@ def test_repeated_runs_reuse_the_loaded_fmu_libraries(fmu_paths):
     names = [p.rsplit("/", 1)[-1] for p in before]
     for model in ("QuadrotorPendulum", "AltitudeFL", "AttitudeFL", "HorizontalSMC"):
         assert f"{model}.so" in names
+
+
+def test_a_delayed_connection_into_the_plant_delivers_the_previous_step(fmu_paths):
+    """``--delay attitude.f=plant.f``: the plant's input during step k is the
+    thrust computed at t_(k-1); during step 0 it is the input's start value.
+    The plant reports f1 + f2 = the thrust it integrated with (read after the step)."""
+    def applied_and_commanded(delays):
+        r = run_system(smc_loop(fmu_paths, stop_time=0.05),
+                       RunOptions(delays=delays)).result
+        return r["plant.f1"] + r["plant.f2"], r["attitude.f"]
+    applied, commanded = applied_and_commanded([])
+    np.testing.assert_allclose(applied[1:], commanded[:-1], rtol=1e-14)
+    applied, commanded = applied_and_commanded([("attitude.f", "plant.f"), ("attitude.tau", "plant.tau")])
+    assert applied[1] == pytest.approx(13.734, rel=1e-14)     # plant.f's start value
+    np.testing.assert_allclose(applied[2:], commanded[:-2], rtol=1e-14)

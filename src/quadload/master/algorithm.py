@@ -66,6 +66,8 @@ class Slot:
     sources: np.ndarray                          # indices into values
     scale: Optional[Tuple[np.ndarray, np.ndarray]] = None   # (factor, offset), None: identity
     delayed: Optional[Tuple[np.ndarray, np.ndarray]] = None  # (input positions, indices)
+    #: what the delayed inputs receive before a previous step exists: their start values
+    delayed_start: Optional[np.ndarray] = None
     # outputs (Real)
     out_names: Tuple[str, ...] = ()
     out_vrs: object = None
@@ -88,7 +90,11 @@ class Wiring:
 
     @classmethod
     def build(cls, instances: Dict[str, FMUInstance], order: Sequence[str],
-              connections: Sequence[Connection], use_delays: bool) -> "Wiring":
+              connections: Sequence[Connection], use_delays: bool,
+              start_values: Optional[Dict[str, Dict[str, object]]] = None) -> "Wiring":
+        """``start_values``: per component, the values set before initialisation
+        (a delayed input receives its start value until a previous step exists)."""
+        start_values = start_values or {}
         names: List[str] = []
         out_ranges: Dict[str, Tuple[int, int, Tuple[str, ...]]] = {}
         for comp in order:
@@ -123,11 +129,14 @@ class Wiring:
             scale = None
             if np.any(factor != 1.0) or np.any(offset != 0.0):
                 scale = (factor, offset)
-            delayed = None
+            delayed = delayed_start = None
             if use_delays:
                 pos = [i for i, c in enumerate(conns) if c.delayed]
                 if pos:
                     delayed = (np.array(pos, dtype=np.intp), sources[pos].copy())
+                    given = start_values.get(comp, {})
+                    delayed_start = np.array([float(given.get(ins[i].name, ins[i].start or 0.0))
+                                              for i in pos])
             start, stop, outs = out_ranges[comp]
             out_vars = {v.name: v for v in md.modelVariables}
             out_vrs = (ctypes.c_uint * max(len(outs), 1))(*[out_vars[o].valueReference for o in outs])
@@ -135,7 +144,8 @@ class Wiring:
                 instance=inst, in_names=tuple(v.name for v in ins),
                 in_vrs=(ctypes.c_uint * max(n_in, 1))(*[v.valueReference for v in ins]),
                 in_buf=in_buf, in_view=np.ctypeslib.as_array(in_buf)[:n_in], sources=sources,
-                scale=scale, delayed=delayed, out_names=outs, out_vrs=out_vrs,
+                scale=scale, delayed=delayed, delayed_start=delayed_start,
+                out_names=outs, out_vrs=out_vrs,
                 out_ptr=ctypes.cast(base + 8 * start, ctypes.POINTER(ctypes.c_double)),
                 out_start=start)
         return cls(values, names, slots, free_inputs)
@@ -151,11 +161,13 @@ class Wiring:
 
 
 def _gather(values: np.ndarray, slot: Slot, previous: Optional[np.ndarray]) -> None:
-    """Fill ``slot``'s input buffer from ``values`` (slow path: delays, scaling)."""
+    """Fill ``slot``'s input buffer from ``values`` (slow path: delays, scaling).
+    Delayed inputs read ``previous`` (the values of the previous step), or
+    their start values when there is none yet (``previous`` is None)."""
     np.take(values, slot.sources, out=slot.in_view)
-    if slot.delayed is not None and previous is not None:
+    if slot.delayed is not None:
         pos, idx = slot.delayed
-        slot.in_view[pos] = previous[idx]
+        slot.in_view[pos] = previous[idx] if previous is not None else slot.delayed_start
     if slot.scale is not None:
         factor, offset = slot.scale
         slot.in_view *= factor
@@ -283,14 +295,17 @@ class GaussSeidel(Algorithm):
     def __init__(self, wiring: Wiring, schedule: Schedule):
         super().__init__(wiring, schedule)
         slots = wiring.slots
-        # A delayed connection needs a copy of the previous values only when its
-        # start is evaluated before its end reads it. (The output of a
+        # A delayed connection needs a copy of the previous values when its
+        # start is evaluated in phase 1 before its end reads it: an end
+        # evaluated later in phase 1, or an end fed in phase 2. (The output of a
         # component that is not evaluated in phase 1 is from the previous step
-        # anyway.)
+        # anyway; in the paper's loop the end, the altitude law, is evaluated
+        # before its start, the SMC, and reads the value buffer directly.)
         position = {n: i for i, n in enumerate(schedule.evaluation_order)}
         self.needs_previous = any(
-            c.start_component in position and c.end_component in position
-            and position[c.start_component] < position[c.end_component]
+            c.start_component in position
+            and (c.end_component not in position
+                 or position[c.start_component] < position[c.end_component])
             for c in schedule.delayed)
         self.previous = wiring.values.copy()
 
@@ -378,7 +393,7 @@ class GaussSeidel(Algorithm):
                         if gather is not None:
                             ibuf[:] = gather(view)
                         else:
-                            _gather(values, slot, previous)
+                            _gather(values, slot, previous if k else None)
                         status = set_real(c, ivr, n_in_c, ibuf)
                         if status > 1:
                             _fail(slot, "fmi2SetReal", status)

@@ -408,7 +408,8 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
                                        comp.location or exc.where) from None
                 instances[name] = _instantiate(name, comp, mds[name], unzipped[source], on_log)
             order = list(schedule.step_order)
-            wiring = Wiring.build(instances, order, connections, use_delays=algorithm_name != JACOBI)
+            wiring = Wiring.build(instances, order, connections, use_delays=algorithm_name != JACOBI,
+                                  start_values={c: dict(pairs) for c, pairs in start_values.items()})
             for name in order:
                 inst = instances[name]
                 inst.setup_experiment(start, stop)

@@ -118,9 +118,13 @@ def analyse(components: Sequence[str], connections: Sequence[Connection],
         raise AlgebraicLoopError(_describe_cycle(cycle, live)) from None
 
     # Component level: who must be evaluated before whom at a communication point.
-    feeding = [c for c in live if dependencies[c.start_component].feedthrough(c.start_connector)]
-    evaluated = {c.start_component for c in feeding}
-    comp_edges = {(c.start_component, c.end_component) for c in feeding}
+    # Evaluated at each communication point: every component with a connected
+    # feedthrough output, delayed or not (its outputs answer to the inputs of
+    # the same point); ordered by the live connections only.
+    evaluated = {c.start_component for c in connections
+                 if dependencies[c.start_component].feedthrough(c.start_connector)}
+    comp_edges = {(c.start_component, c.end_component) for c in live
+                  if dependencies[c.start_component].feedthrough(c.start_connector)}
     try:
         order = _ordered_static_order(list(components), sorted(comp_edges))
     except graphlib.CycleError as exc:
