@@ -115,10 +115,11 @@ def test_fault_stops_the_run_and_keeps_the_good_steps(capsys, system, tmp_path, 
     assert np.all(np.isfinite(rows.view((float, len(rows.dtype.names)))))
     # until the fault the spliced FMUs pass fx through
     np.testing.assert_array_equal(rows["fault.y"], rows["horizontal.fx"])
-    # every instance was terminated (the failed one is never called again after raising) ...
+    # every instance was terminated, the failed one too (its binary caught the
+    # exception in the direct path, so pythonfmu's state is intact) ...
     events = trace_lines(trace)
     assert ("watch", "terminate") in {(i, e) for i, e, _ in events}
-    assert any(i == "fault" and e == "terminate" for i, e, _ in events) == (kind not in (RAISE, RAISE_IN_GET))
+    assert any(i == "fault" and e == "terminate" for i, e, _ in events)
     # ... and freed: no slave object outlives the run
     assert live_slaves() == []
 

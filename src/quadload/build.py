@@ -157,8 +157,8 @@ def _guard_command(output: Path) -> List[str]:
     headers = Path(fmpy.__file__).parent / "c-code"
     libdir = sysconfig.get_config_var("LIBDIR") or ""
     soname = python_soname()
-    return [os.environ.get("CC", "gcc"), "-shared", "-fPIC", "-O2", "-std=c11", "-Wall",
-            f"-I{headers}", f'-DINNER_LIBRARY="{INNER_LIBRARY}"', f'-DPYTHON_LIBRARY="{soname}"',
+    return [os.environ.get("CC", "gcc"), "-shared", "-fPIC", "-O2", "-std=gnu11", "-Wall",
+            f"-I{headers}", f"-I{sysconfig.get_paths()['include']}", f'-DINNER_LIBRARY="{INNER_LIBRARY}"', f'-DPYTHON_LIBRARY="{soname}"',
             str(GUARD_SOURCE), "-o", str(output), "-ldl", f"-L{libdir}",
             "-Wl,--no-as-needed", f"-l:{soname}", f"-Wl,-rpath,{libdir}", "-Wl,--enable-new-dtags"]
 

@@ -27,9 +27,23 @@
  *     fmi2Error.
  *  5. pythonfmu releases its Python state twice at process exit (see
  *     release_python_state_at_exit): the guard releases it once, first.
+ *  6. pythonfmu's glue costs about 3 us per call (it builds the value lists
+ *     with Py_BuildValue, looks the method up by name and allocates four
+ *     strings to empty its log queue on every call), more than our slaves'
+ *     own work. For fmi2SetReal, fmi2GetReal and fmi2DoStep -- the calls of
+ *     the step loop -- the guard calls the slave's Python methods itself:
+ *     bound methods looked up once, the value-reference list built once and
+ *     reused while the host repeats it, the log queue read only when it is
+ *     not empty. A quadload slave announces itself for this in
+ *     quadload.components.slave._BY_INSTANCE_NAME when it is created; any
+ *     other FMU goes through pythonfmu unchanged. An exception in such a call
+ *     is reported like the others (one line, fmi2Error); pythonfmu's state is
+ *     untouched by it, so the instance is still terminated and freed.
  *
  * Nothing else changes: arguments, values and other log messages pass through.
  */
+#define PY_SSIZE_T_CLEAN
+#include <Python.h>             /* first, as Python's documentation asks */
 #define _GNU_SOURCE
 #include <dlfcn.h>
 #include <stdarg.h>
@@ -69,12 +83,23 @@ static struct {
 static void *inner_handle = NULL;
 static char load_error[8192] = "";
 
+/* A value-reference list for Python, kept while the host repeats it. */
+typedef struct {
+    PyObject *list;
+    fmi2ValueReference *copy;
+    size_t n;
+} References;
+
 typedef struct {
     fmi2Component component;        /* the pythonfmu instance */
-    int failed;                     /* it raised: never call it again */
+    int failed;                     /* a call failed: refuse the others */
+    int inner_broken;               /* pythonfmu raised: never call it again */
     const fmi2CallbackFunctions *callbacks;   /* the host's */
     fmi2CallbackFunctions own;                /* given to pythonfmu: our logger */
     char *name;
+    /* the direct path to a quadload slave (item 6); NULL: through pythonfmu */
+    PyObject *slave, *get_real, *set_real, *do_step, *log_queue;
+    References get_refs, set_refs;
 } Guard;
 
 #define EXCEPTION_PREFIX "Fatal py exception encountered: "
@@ -179,8 +204,192 @@ static int load_inner(void) {
 static fmi2Status checked(Guard *g, fmi2Status status) {
     if (status == fmi2Fatal) {
         g->failed = 1;
+        g->inner_broken = 1;
         return fmi2Error;
     }
+    return status;
+}
+
+/* -- the direct path to a quadload slave ---------------------------------- */
+
+static void host_log(Guard *g, fmi2Status status, const char *category, const char *text) {
+    if (g->callbacks && g->callbacks->logger)
+        g->callbacks->logger(g->callbacks->componentEnvironment, g->name, status, category, "%s", text);
+}
+
+static void drop_direct_path(Guard *g) {
+    Py_CLEAR(g->get_real);
+    Py_CLEAR(g->set_real);
+    Py_CLEAR(g->do_step);
+    Py_CLEAR(g->log_queue);
+    Py_CLEAR(g->get_refs.list);
+    Py_CLEAR(g->set_refs.list);
+    Py_CLEAR(g->slave);
+    free(g->get_refs.copy);
+    free(g->set_refs.copy);
+    g->get_refs.copy = g->set_refs.copy = NULL;
+    g->get_refs.n = g->set_refs.n = 0;
+}
+
+/* Called right after pythonfmu created the slave: take it from the registry. */
+static void attach_direct_path(Guard *g) {
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *module = PyImport_ImportModule("quadload.components.slave");
+    PyObject *registry = module ? PyObject_GetAttrString(module, "_BY_INSTANCE_NAME") : NULL;
+    PyObject *key = PyUnicode_FromString(g->name);
+    PyObject *slave = (registry && key) ? PyObject_CallMethod(registry, "pop", "OO", key, Py_None) : NULL;
+    if (slave == Py_None) Py_CLEAR(slave);
+    if (slave) {
+        g->slave = slave;
+        g->get_real = PyObject_GetAttrString(slave, "get_real");
+        g->set_real = PyObject_GetAttrString(slave, "set_real");
+        g->do_step = PyObject_GetAttrString(slave, "do_step");
+        g->log_queue = PyObject_GetAttrString(slave, "log_queue");
+        if (!g->get_real || !g->set_real || !g->do_step || !g->log_queue
+            || !PyList_Check(g->log_queue))
+            drop_direct_path(g);
+    }
+    PyErr_Clear();              /* not a quadload slave: pythonfmu's path */
+    Py_XDECREF(key);
+    Py_XDECREF(registry);
+    Py_XDECREF(module);
+    PyGILState_Release(gil);
+}
+
+/* The slave's queued log messages, to the host (what pythonfmu does after each call). */
+static void flush_log(Guard *g) {
+    Py_ssize_t n = PyList_GET_SIZE(g->log_queue), i;
+    if (n == 0) return;
+    for (i = 0; i < n; i++) {
+        PyObject *item = PyList_GET_ITEM(g->log_queue, i);
+        PyObject *status = PyObject_GetAttrString(item, "status");
+        PyObject *category = PyObject_GetAttrString(item, "category");
+        PyObject *msg = PyObject_GetAttrString(item, "msg");
+        PyObject *text = msg ? PyObject_Str(msg) : NULL;
+        long level = status ? PyLong_AsLong(status) : (long)fmi2OK;
+        const char *cat = (category && PyUnicode_Check(category)) ? PyUnicode_AsUTF8(category) : "logAll";
+        const char *line = text ? PyUnicode_AsUTF8(text) : NULL;
+        PyErr_Clear();
+        if (line) host_log(g, (fmi2Status)level, cat ? cat : "logAll", line);
+        Py_XDECREF(text);
+        Py_XDECREF(msg);
+        Py_XDECREF(category);
+        Py_XDECREF(status);
+    }
+    PyList_SetSlice(g->log_queue, 0, n, NULL);
+    PyErr_Clear();
+}
+
+/* The pending Python exception as one line "Type: message", logged; fmi2Error. */
+static fmi2Status python_failed(Guard *g) {
+    PyObject *type, *value, *traceback;
+    char line[4096];
+    const char *name = "Exception", *dot;
+    PyErr_Fetch(&type, &value, &traceback);
+    PyErr_NormalizeException(&type, &value, &traceback);
+    if (type && PyType_Check(type)) {
+        name = ((PyTypeObject *)type)->tp_name;
+        dot = strrchr(name, '.');
+        if (dot) name = dot + 1;
+    }
+    PyObject *text = value ? PyObject_Str(value) : NULL;
+    const char *message = text ? PyUnicode_AsUTF8(text) : NULL;
+    snprintf(line, sizeof line, "%s: %s", name, message ? message : "unknown error");
+    PyErr_Clear();
+    Py_XDECREF(text);
+    Py_XDECREF(type);
+    Py_XDECREF(value);
+    Py_XDECREF(traceback);
+    flush_log(g);
+    host_log(g, fmi2Error, "logStatusError", line);
+    g->failed = 1;
+    return fmi2Error;
+}
+
+/* The Python list for ``vr``: the cached one while the host repeats it. */
+static PyObject *references(References *refs, const fmi2ValueReference vr[], size_t nvr) {
+    size_t i;
+    if (refs->list && refs->n == nvr && memcmp(refs->copy, vr, nvr * sizeof vr[0]) == 0)
+        return refs->list;
+    Py_CLEAR(refs->list);
+    free(refs->copy);
+    refs->copy = (fmi2ValueReference *)malloc((nvr ? nvr : 1) * sizeof vr[0]);
+    refs->list = PyList_New((Py_ssize_t)nvr);
+    if (!refs->copy || !refs->list) {
+        Py_CLEAR(refs->list);
+        refs->n = 0;
+        return NULL;
+    }
+    for (i = 0; i < nvr; i++) PyList_SET_ITEM(refs->list, (Py_ssize_t)i, PyLong_FromUnsignedLong(vr[i]));
+    memcpy(refs->copy, vr, nvr * sizeof vr[0]);
+    refs->n = nvr;
+    return refs->list;
+}
+
+static fmi2Status direct_set_real(Guard *g, const fmi2ValueReference vr[], size_t nvr,
+                                  const fmi2Real value[]) {
+    fmi2Status status;
+    size_t i;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *refs = references(&g->set_refs, vr, nvr);
+    PyObject *values = PyList_New((Py_ssize_t)nvr);
+    PyObject *result = NULL;
+    if (refs && values) {
+        for (i = 0; i < nvr; i++) PyList_SET_ITEM(values, (Py_ssize_t)i, PyFloat_FromDouble(value[i]));
+        result = PyObject_CallFunctionObjArgs(g->set_real, refs, values, NULL);
+    }
+    Py_XDECREF(values);
+    if (result) {
+        flush_log(g);
+        status = fmi2OK;
+    } else {
+        status = python_failed(g);
+    }
+    Py_XDECREF(result);
+    PyGILState_Release(gil);
+    return status;
+}
+
+static fmi2Status direct_get_real(Guard *g, const fmi2ValueReference vr[], size_t nvr,
+                                  fmi2Real value[]) {
+    fmi2Status status = fmi2OK;
+    size_t i;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *refs = references(&g->get_refs, vr, nvr);
+    PyObject *result = refs ? PyObject_CallFunctionObjArgs(g->get_real, refs, NULL) : NULL;
+    if (result && PyList_Check(result) && (size_t)PyList_GET_SIZE(result) == nvr) {
+        for (i = 0; i < nvr; i++) {
+            value[i] = PyFloat_AsDouble(PyList_GET_ITEM(result, (Py_ssize_t)i));
+            if (value[i] == -1.0 && PyErr_Occurred()) break;
+        }
+        if (PyErr_Occurred()) status = python_failed(g);
+        else flush_log(g);
+    } else {
+        if (result && !PyErr_Occurred())
+            PyErr_SetString(PyExc_TypeError, "get_real did not return one float per value reference");
+        status = python_failed(g);
+    }
+    Py_XDECREF(result);
+    PyGILState_Release(gil);
+    return status;
+}
+
+static fmi2Status direct_do_step(Guard *g, fmi2Real t, fmi2Real h) {
+    fmi2Status status;
+    PyGILState_STATE gil = PyGILState_Ensure();
+    PyObject *time = PyFloat_FromDouble(t), *step = PyFloat_FromDouble(h);
+    PyObject *result = (time && step) ? PyObject_CallFunctionObjArgs(g->do_step, time, step, NULL) : NULL;
+    Py_XDECREF(time);
+    Py_XDECREF(step);
+    if (result) {
+        int done = PyObject_IsTrue(result);
+        flush_log(g);
+        status = done > 0 ? fmi2OK : (done == 0 ? fmi2Discard : python_failed(g));
+    } else {
+        status = python_failed(g);
+    }
+    Py_XDECREF(result);
+    PyGILState_Release(gil);
     return status;
 }
 
@@ -233,13 +442,19 @@ fmi2Component fmi2Instantiate(fmi2String instanceName, fmi2Type fmuType, fmi2Str
         return NULL;
     }
     g->component = component;
+    attach_direct_path(g);
     return (fmi2Component)g;
 }
 
 void fmi2FreeInstance(fmi2Component c) {
     GUARD(c);
     if (!g) return;
-    if (!g->failed) inner.fmi2FreeInstance(g->component);
+    if (g->slave) {
+        PyGILState_STATE gil = PyGILState_Ensure();
+        drop_direct_path(g);
+        PyGILState_Release(gil);
+    }
+    if (!g->inner_broken) inner.fmi2FreeInstance(g->component);
     free(g->name);
     free(g);
 }
@@ -261,7 +476,7 @@ fmi2Status fmi2ExitInitializationMode(fmi2Component c) { GUARD(c); CALL0(fmi2Exi
 
 fmi2Status fmi2Terminate(fmi2Component c) {
     GUARD(c);
-    if (g->failed) return fmi2OK;       /* nothing left to terminate */
+    if (g->inner_broken) return fmi2OK;     /* nothing left to terminate */
     return checked(g, inner.fmi2Terminate(g->component));
 }
 
@@ -269,6 +484,7 @@ fmi2Status fmi2Reset(fmi2Component c) { GUARD(c); CALL0(fmi2Reset); }
 
 fmi2Status fmi2GetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Real value[]) {
     GUARD(c);
+    if (g->slave && !g->failed) return direct_get_real(g, vr, nvr, value);
     CALL(fmi2GetReal, vr, nvr, value);
 }
 fmi2Status fmi2GetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, fmi2Integer value[]) {
@@ -285,6 +501,7 @@ fmi2Status fmi2GetString(fmi2Component c, const fmi2ValueReference vr[], size_t 
 }
 fmi2Status fmi2SetReal(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Real value[]) {
     GUARD(c);
+    if (g->slave && !g->failed) return direct_set_real(g, vr, nvr, value);
     CALL(fmi2SetReal, vr, nvr, value);
 }
 fmi2Status fmi2SetInteger(fmi2Component c, const fmi2ValueReference vr[], size_t nvr, const fmi2Integer value[]) {
@@ -334,6 +551,7 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component c, const fmi2ValueReferenc
 fmi2Status fmi2DoStep(fmi2Component c, fmi2Real currentCommunicationPoint, fmi2Real communicationStepSize,
                       fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     GUARD(c);
+    if (g->slave && !g->failed) return direct_do_step(g, currentCommunicationPoint, communicationStepSize);
     CALL(fmi2DoStep, currentCommunicationPoint, communicationStepSize, noSetFMUStatePriorToCurrentPoint);
 }
 fmi2Status fmi2CancelStep(fmi2Component c) { GUARD(c); CALL0(fmi2CancelStep); }

@@ -22,6 +22,7 @@ from __future__ import annotations
 import keyword
 import os
 import uuid
+import weakref
 from typing import Dict, Iterable, NamedTuple, Optional, Sequence, Tuple
 from xml.etree.ElementTree import Element, SubElement
 
@@ -98,8 +99,17 @@ _VARIABILITY = {"fixed": Fmi2Variability.fixed, "tunable": Fmi2Variability.tunab
 _TYPES = {"Real": Real, "Integer": Integer, "Boolean": Boolean}
 
 
+#: The slave created last under each instance name, for the FMU's binary
+#: (fmi2_guard.c), which takes it out right after pythonfmu created it and
+#: then calls get_real/set_real/do_step directly instead of through
+#: pythonfmu's slower glue. Weak: a slave nobody takes (pythonfmu's builder
+#: makes one) is not kept alive by it.
+_BY_INSTANCE_NAME: "weakref.WeakValueDictionary[str, Fmi2Slave]" = weakref.WeakValueDictionary()
+
+
 def declare(slave: Fmi2Slave, variables: Sequence[Variable]) -> None:
     """Create the attributes and register the FMI variables of ``slave``."""
+    _BY_INSTANCE_NAME[slave.instance_name] = slave
     slave._variables = tuple(variables)
     reals: Dict[int, str] = {}
     names = []
