@@ -88,9 +88,9 @@ MESSAGES = {
     DISCARD: (0.5, "fault: fmi2DoStep returned Discard: injected fault (Discard from doStep) at "
                    "t = 0.5 s"),
     NAN: (0.499, "fault: output y = nan is not finite at t = 0.5 s (attitude then failed: "
-                 "fmi2GetReal returned Error: f = nan, tau = nan not finite)"),
+                 "fmi2GetReal returned Error: f = nan is not finite)"),
     INF: (0.499, "fault: output y = inf is not finite at t = 0.5 s (attitude then failed: "
-                 "fmi2GetReal returned Error: f = inf, tau = "),
+                 "fmi2GetReal returned Error: f = inf is not finite)"),
     RAISE_IN_GET: (0.499, "fault: fmi2GetReal returned Error: injected fault (raise in getReal) "
                           "at t = 0.5 s"),
 }

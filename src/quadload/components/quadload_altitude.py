@@ -31,25 +31,16 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class AltitudeFL(Fmi2Slave):
-    author = "quadload"
     description = "Altitude controller by feedback linearisation (optional integral action)"
 
-    get_real = slave.get_real
-    set_real = slave.set_real
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
+    def _setup(self):
         self.z_error_integral = 0.0
 
     def _configure(self):
         model.check_model_parameters(self.M, self.m, self.l, self.g)
         altitude.check_parameters(self.kpz, self.kdz, self.kiz)
-
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
 
     def _evaluate(self):
         v_z = altitude.commanded_acceleration(self.kpz, self.kdz, self.kiz, self.z, self.dz,
@@ -57,8 +48,6 @@ class AltitudeFL(Fmi2Slave):
                                               self.z_error_integral)
         self.fz = altitude.vertical_force(self.M, self.m, self.l, self.g, v_z,
                                           self.alpha, self.dalpha, self.fx)
-        if self.fz - self.fz != 0.0:
-            raise ArithmeticError(f"fz = {self.fz!r} is not finite")
 
     def do_step(self, current_time, step_size):
         self.z_error_integral += (self.z - self.z_ref) * step_size

@@ -20,30 +20,14 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class AttitudeFL(Fmi2Slave):
-    author = "quadload"
     description = "Attitude controller by feedback linearisation, with thrust mixing"
-
-    get_real = slave.get_real
-    set_real = slave.set_real
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
 
     def _configure(self):
         attitude.check_parameters(self.J, self.kptheta, self.kdtheta)
-
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
 
     def _evaluate(self):
         self.f, self.theta_ref = attitude.thrust_and_pitch(self.fx, self.fz)
         self.tau = attitude.pitch_moment(self.J, self.kptheta, self.kdtheta, self.theta,
                                          self.dtheta, self.theta_ref)
-        if self.tau - self.tau != 0.0 or self.f - self.f != 0.0:
-            raise ArithmeticError(f"f = {self.f!r}, tau = {self.tau!r} not finite")
-
-    def do_step(self, current_time, step_size):
-        return True

@@ -26,30 +26,14 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class HorizontalPD(Fmi2Slave):
-    author = "quadload"
     description = "Horizontal PD controller with feedback linearisation (paper eq. 36)"
 
-    get_real = slave.get_real
-    set_real = slave.set_real
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
-
     def _configure(self):
-        model.check_model_parameters(self.M, self.m, self.l, 9.81)
+        model.check_model_parameters(self.M, self.m, self.l)
         pd.check_parameters(self.kpx, self.kdx)
-
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
 
     def _evaluate(self):
         self.fx = pd.control(self.M, self.m, self.l, self.kpx, self.kdx, self.x - self.x_ref,
                              self.dx - self.dx_ref, self.alpha, self.dalpha, self.fz, self.ddx_ref)
-        if self.fx - self.fx != 0.0:
-            raise ArithmeticError(f"fx = {self.fx!r} is not finite")
-
-    def do_step(self, current_time, step_size):
-        return True

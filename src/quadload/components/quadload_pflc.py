@@ -22,29 +22,13 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class HorizontalPFLC(Fmi2Slave):
-    author = "quadload"
     description = "Partial feedback linearising horizontal controller with swing damping"
-
-    get_real = slave.get_real
-    set_real = slave.set_real
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
 
     def _configure(self):
         pflc.check_parameters(self.M, self.kp, self.kd, self.kalpha)
 
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
-
     def _evaluate(self):
         self.fx = pflc.control(self.M, self.kp, self.kd, self.kalpha, self.x - self.x_ref,
                                self.dx - self.dx_ref, self.dalpha)
-        if self.fx - self.fx != 0.0:
-            raise ArithmeticError(f"fx = {self.fx!r} is not finite")
-
-    def do_step(self, current_time, step_size):
-        return True

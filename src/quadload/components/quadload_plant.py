@@ -43,19 +43,11 @@ VARIABLES = (
 _PARAMETERS = plant.PlantParameters._fields
 
 
+@slave.component(VARIABLES)
 class QuadrotorPendulum(Fmi2Slave):
-    author = "quadload"
     description = "Planar quadrotor with a taut-cable suspended payload (X-Z plane)"
 
-    get_real = slave.get_real
-    set_real = slave.set_real
-    set_integer = slave.set_integer
-    set_boolean = slave.set_boolean
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
+    def _setup(self):
         self._state = (0.0,) * 8
         self._started = False
         self._slack_reported = False

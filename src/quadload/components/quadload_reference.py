@@ -27,18 +27,11 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class Reference(Fmi2Slave):
-    author = "quadload"
     description = "Reference trajectories for the horizontal and vertical position"
 
-    get_real = slave.get_real
-    set_real = slave.set_real
-    set_integer = slave.set_integer
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
+    def _setup(self):
         self._time = 0.0
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -46,9 +39,6 @@ class Reference(Fmi2Slave):
 
     def _configure(self):
         reference.check_parameters(self.mode, self.period)
-
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
 
     def _evaluate(self):
         (self.x_ref, self.dx_ref, self.ddx_ref,

@@ -23,18 +23,11 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class InputShaper(Fmi2Slave):
-    author = "quadload"
     description = "ZV/ZVD/ZVDD input shaper y(t) = sum A_i u(t - t_i)"
 
-    get_real = slave.get_real
-    set_real = slave.set_real
-    set_integer = slave.set_integer
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
+    def _setup(self):
         self._time = 0.0
 
     def setup_experiment(self, start_time, stop_time=None, tolerance=None):
@@ -43,9 +36,6 @@ class InputShaper(Fmi2Slave):
     def _configure(self):
         amplitudes, times = shaper.impulses(self.omega, self.zeta, self.order)
         self._filter = shaper.ShapingFilter(amplitudes, times, self.u_initial, self.interpolation)
-
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
 
     def _evaluate(self):
         self.y = self._filter.output(self._time, self.u)

@@ -34,33 +34,17 @@ VARIABLES = (
 )
 
 
+@slave.component(VARIABLES)
 class HorizontalSMC(Fmi2Slave):
-    author = "quadload"
     description = "Sliding mode controller for horizontal position and payload swing"
-
-    get_real = slave.get_real
-    set_real = slave.set_real
-    to_xml = slave.to_xml
-
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
-        slave.declare(self, VARIABLES)
 
     def _configure(self):
         model.check_model_parameters(self.M, self.m, self.l, self.g)
         smc.check_parameters(self.k_lambda, self.eta1, self.eta2, self.phi)
         self._pole = smc.pole(self.k_lambda, self.g, self.l)
 
-    def exit_initialization_mode(self):
-        slave.enter_step_mode(self)
-
     def _evaluate(self):
         self.fx, self.sigma, self.c1, self.c2, self.c3 = smc.control(
             self.M, self.m, self.l, self._pole, self.eta1, self.eta2, self.phi,
             self.x - self.x_ref, self.dx - self.dx_ref, self.alpha, self.dalpha, self.fz,
             self.ddx_ref)
-        if self.fx - self.fx != 0.0:
-            raise ArithmeticError(f"fx = {self.fx!r} is not finite")
-
-    def do_step(self, current_time, step_size):
-        return True

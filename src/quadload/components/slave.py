@@ -2,9 +2,9 @@
 access, and a model description with units and output dependencies.
 
 pythonfmu finds the slave class by the literal line ``class Name(Fmi2Slave):``
-in the entry script, so the classes cannot inherit from a common base; they
-call ``declare`` in ``__init__`` and bind the functions below as methods
-(``get_real = slave.get_real`` …).
+in the entry script, so the classes cannot inherit from a common base; the
+class decorator ``component(VARIABLES)`` gives them what they share (the
+variables, value access, the model description, default life-cycle methods).
 
 Each slave keeps its variables as plain attributes and follows one protocol:
 
@@ -16,9 +16,12 @@ Each slave keeps its variables as plain attributes and follows one protocol:
   runs lazily in ``get_real`` after an input changed or a step was taken, so
   outputs of a direct-feedthrough slave always answer to the inputs last set
   (FMI 2 co-simulation semantics) at the cost of one evaluation per step.
+  An output that comes out NaN or infinite is an error, never returned.
+* ``_setup()`` (optional) initialises the slave's own state at creation.
 """
 from __future__ import annotations
 
+import abc
 import keyword
 import os
 import uuid
@@ -144,6 +147,8 @@ def declare(slave: Fmi2Slave, variables: Sequence[Variable]) -> None:
                              if v.type != "Real" and v.causality != "output"}
     slave._settable_other_in_step = {vr: n for vr, n in slave._settable_other.items()
                                      if variables[vr].variability != "fixed"}
+    slave._output_names = tuple(v.name for v in variables
+                                if v.causality == "output" and v.type == "Real")
     slave._stale = True
     slave._configured = False
     # the last get_real/set_real request (see there)
@@ -164,6 +169,11 @@ def get_real(self, vrs):
             self._configure()
             self._configured = True
         self._evaluate()
+        d = self.__dict__
+        for name in self._output_names:
+            value = d[name]
+            if value - value != 0.0:
+                raise ArithmeticError(f"{name} = {value!r} is not finite")
         self._stale = False
     if vrs == self._get_vrs:
         return self._get(self)
@@ -266,6 +276,48 @@ def enter_step_mode(self) -> None:
     self._settable_other = self._settable_other_in_step
     self._set_vrs = None            # validated against the old rules
     self._stale = True
+
+
+def _stateless_step(self, current_time, step_size) -> bool:
+    """``do_step`` of a slave without state: nothing to advance."""
+    return True
+
+
+def component(variables: Sequence[Variable]):
+    """Class decorator for a quadload slave with the FMI variables ``variables``.
+
+    Creates the variables in ``__init__`` (then calls the class's optional
+    ``_setup``), and adds what a class does not define itself: ``get_real``,
+    ``set_real``, ``set_integer``, ``set_boolean``, ``to_xml``,
+    ``exit_initialization_mode`` (``enter_step_mode``) and a ``do_step``
+    that has nothing to advance.
+    """
+    variables = tuple(variables)
+
+    def decorate(cls):
+        defaults = {"get_real": get_real, "set_real": set_real, "set_integer": set_integer,
+                    "set_boolean": set_boolean, "to_xml": to_xml,
+                    "exit_initialization_mode": enter_step_mode, "do_step": _stateless_step,
+                    "author": "quadload"}
+        for name, value in defaults.items():
+            if name not in cls.__dict__:
+                setattr(cls, name, value)
+        if "__init__" in cls.__dict__:
+            raise TypeError(f"{cls.__name__}: define _setup(), not __init__ (component does it)")
+
+        def __init__(self, **kwargs):
+            Fmi2Slave.__init__(self, **kwargs)
+            declare(self, variables)
+            setup = getattr(self, "_setup", None)
+            if setup is not None:
+                setup()
+
+        cls.__init__ = __init__
+        cls.VARIABLES = variables
+        abc.update_abstractmethods(cls)
+        return cls
+
+    return decorate
 
 
 def to_xml(self, model_options=None) -> Element:

@@ -28,7 +28,7 @@ def horizontal_affine_terms(M: float, m: float, l: float, alpha: float, dalpha: 
     return a1, b1, a2, b2
 
 
-def check_model_parameters(M: float, m: float, l: float, g: float) -> None:
+def check_model_parameters(M: float, m: float, l: float, g: float = 9.81) -> None:
     """Raise ``ValueError`` naming the first physically invalid model parameter."""
     if not M > 0.0:
         raise ValueError(f"M must be > 0 kg (got {M!r})")
