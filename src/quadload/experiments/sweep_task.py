@@ -11,13 +11,12 @@ not thread-safe, so workers run one thread each).
 
 On a Dask worker, ``run_point_isolated`` runs the co-simulation in a child
 process of the worker (``python -m quadload.experiments.sweep_task``, fed
-over a pipe) that is replaced every ``RECYCLE_AFTER`` runs: every run
-leaves its FMU libraries loaded in the process that ran it (about 1.6 MB
-and 36 memory maps per smc_step run — the extracted ``pythonfmu-export.so``
-copies are never unloaded — so a process would hit ``vm.max_map_count``
-after some 1800 runs). A crash in an FMU then kills the child, not the
-worker: the point is recorded as ``crashed`` and the next one gets a new
-child.
+over a pipe) that is replaced every ``RECYCLE_AFTER`` runs. A crash in an
+FMU (a third-party FMU can take its host down) then kills the child, not
+the worker: the point is recorded as ``crashed`` and the next one gets a
+new child. (The FMUs' libraries are loaded once per process and reused by
+every run — ``quadload.master.unpacked`` — so a long-lived child does not
+grow by a copy per run; recycling bounds whatever else an FMU leaks.)
 
 Whatever happens, ``run_point`` returns a row: ``status`` is ``ok`` (metrics
 filled in), ``failed`` (the configuration or the run failed — a singular
