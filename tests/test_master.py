@@ -178,3 +178,12 @@ def test_a_delayed_connection_into_the_plant_delivers_the_previous_step(fmu_path
     applied, commanded = applied_and_commanded([("attitude.f", "plant.f"), ("attitude.tau", "plant.tau")])
     assert applied[1] == pytest.approx(13.734, rel=1e-14)     # plant.f's start value
     np.testing.assert_allclose(applied[2:], commanded[:-2], rtol=1e-14)
+
+
+def test_last_values_observer_sees_the_final_sample(fmu_paths):
+    from quadload.master.observers import LastValues
+    last = LastValues()
+    run = run_system(smc_loop(fmu_paths, stop_time=0.2), RunOptions(observers=[last]))
+    assert last.time == pytest.approx(0.2, abs=1e-12)
+    assert last["plant.x"] == run.result["plant.x"][-1]
+    assert last.as_dict()["horizontal.fx"] == run.result["horizontal.fx"][-1]

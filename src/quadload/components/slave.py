@@ -363,12 +363,3 @@ def parameters_of(self, names: Iterable[str]) -> Tuple:
     """Current values of the named attributes, for passing to pure functions."""
     d = self.__dict__
     return tuple(d[n] for n in names)
-
-
-def check_finite(self, names: Iterable[str], time: float) -> None:
-    """Raise ``ArithmeticError`` naming the first output that is NaN or infinite."""
-    d = self.__dict__
-    for n in names:
-        v = d[n]
-        if v - v != 0.0:
-            raise ArithmeticError(f"{n} = {v!r} is not finite at t = {time!r} s")
