@@ -187,11 +187,18 @@ def _rewrite(fmu: Path, target: Path, workdir: Path, model_name: str) -> None:
         link_libpython(inner)
         entries[f"binaries/linux64/{INNER_LIBRARY}"] = inner.read_bytes()
         entries[binary] = compile_guard(workdir / f"{model_name}.so").read_bytes()
+    write_zip(target, entries)
+
+
+def write_zip(target: Path, entries: Dict[str, bytes]) -> None:
+    """An FMU's zip: sorted entries, fixed timestamps, binaries executable
+    (the same entries give the same bytes)."""
     with zipfile.ZipFile(target, "w", zipfile.ZIP_DEFLATED) as dst:
         for name in sorted(entries):
             info = zipfile.ZipInfo(name, ZIP_DATE)
             info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = (0o755 if name.endswith(".so") else 0o644) << 16
+            binary = name.startswith("binaries/")
+            info.external_attr = (0o755 if binary else 0o644) << 16
             dst.writestr(info, entries[name])
 
 

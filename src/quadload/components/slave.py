@@ -330,7 +330,6 @@ def to_xml(self, model_options=None) -> Element:
         root.attrib.pop("generationDateAndTime", None)
     root.set("version", __version__)
     variables = self._variables
-    index = {v.name: i + 1 for i, v in enumerate(variables)}
 
     used_units = sorted({v.unit for v in variables if v.type == "Real"})
     units = Element("UnitDefinitions")
@@ -347,6 +346,14 @@ def to_xml(self, model_options=None) -> Element:
     structure = root.find("ModelStructure")
     for child in list(structure):
         structure.remove(child)
+    write_model_structure(structure, variables)
+    return root
+
+
+def write_model_structure(structure: Element, variables: Sequence[Variable]) -> None:
+    """``Outputs`` with each output's direct dependencies, and every output as
+    an initial unknown (they are ``initial="calculated"``), into ``structure``."""
+    index = {v.name: i + 1 for i, v in enumerate(variables)}
     outputs = [v for v in variables if v.causality == "output"]
     if outputs:
         node = SubElement(structure, "Outputs")
@@ -356,7 +363,6 @@ def to_xml(self, model_options=None) -> Element:
         node = SubElement(structure, "InitialUnknowns")
         for v in outputs:
             SubElement(node, "Unknown", index=str(index[v.name]))
-    return root
 
 
 def parameters_of(self, names: Iterable[str]) -> Tuple:

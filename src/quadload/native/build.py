@@ -31,14 +31,13 @@ import subprocess
 import sys
 import tempfile
 import uuid
-import zipfile
 from pathlib import Path
 from typing import Optional, Sequence
 from xml.etree.ElementTree import Element, SubElement, indent, tostring
 
 from .. import __version__, paths
-from ..build import ZIP_DATE, BuildError, fmu_guid
-from ..components.slave import GUID_NAMESPACE, UNITS, Variable
+from ..build import BuildError, fmu_guid, write_zip
+from ..components.slave import GUID_NAMESPACE, UNITS, Variable, write_model_structure
 from . import MODEL_IDENTIFIER
 
 SOURCE = Path(__file__).resolve().with_name("horizontal_smc.c")
@@ -140,7 +139,6 @@ def model_description(variables: Sequence[Variable], guid: str) -> bytes:
                description="Log messages with fmi2Error status.")
 
     model_variables = SubElement(root, "ModelVariables")
-    index = {v.name: i + 1 for i, v in enumerate(variables)}
     for vr, var in enumerate(variables):
         scalar = SubElement(model_variables, "ScalarVariable", {
             "name": var.name, "valueReference": str(vr), "description": var.description,
@@ -150,16 +148,7 @@ def model_description(variables: Sequence[Variable], guid: str) -> bytes:
             real["start"] = _start(var)
         SubElement(scalar, "Real", real)
 
-    structure = SubElement(root, "ModelStructure")
-    outputs = [v for v in variables if v.causality == "output"]
-    if outputs:
-        node = SubElement(structure, "Outputs")
-        for v in outputs:
-            SubElement(node, "Unknown", index=str(index[v.name]),
-                       dependencies=" ".join(str(index[d]) for d in v.depends))
-        node = SubElement(structure, "InitialUnknowns")
-        for v in outputs:
-            SubElement(node, "Unknown", index=str(index[v.name]))
+    write_model_structure(SubElement(root, "ModelStructure"), variables)
     indent(root, "\t")
     return b'<?xml version="1.0" encoding="UTF-8"?>\n' + tostring(root, "utf-8") + b"\n"
 
@@ -260,12 +249,7 @@ def build_native_smc(dest: Optional[Path] = None, force: bool = False) -> Path:
         }
     partial = dest / f".{MODEL_IDENTIFIER}.fmu.part"
     try:
-        with zipfile.ZipFile(partial, "w", zipfile.ZIP_DEFLATED) as zf:
-            for name in sorted(entries):
-                info = zipfile.ZipInfo(name, ZIP_DATE)
-                info.compress_type = zipfile.ZIP_DEFLATED
-                info.external_attr = (0o755 if name.startswith("binaries/") else 0o644) << 16
-                zf.writestr(info, entries[name])
+        write_zip(partial, entries)
         os.replace(partial, target)
     finally:
         partial.unlink(missing_ok=True)
