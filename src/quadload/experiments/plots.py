@@ -29,7 +29,6 @@ def plot_responses(runs: Dict[str, np.ndarray], path: Path, title: str = "",
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ..atomic import write_with
 
     fig, axes = plt.subplots(len(panels), 1, figsize=(7.0, 1.8 * len(panels)), sharex=True)
     for ax, (name, label) in zip(np.atleast_1d(axes), panels):
@@ -43,15 +42,7 @@ def plot_responses(runs: Dict[str, np.ndarray], path: Path, title: str = "",
     axes[-1].set_xlabel("t [s]")
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-
-    def save(tmp: Path) -> None:
-        fig.savefig(tmp, format="png", dpi=110, metadata={"Software": None})
-
-    try:
-        return write_with(path, save)
-    finally:
-        plt.close(fig)
+    return _save(plt, fig, path)
 
 
 # -- figures of the paper report beyond the time responses ----------------------------
