@@ -365,7 +365,9 @@ class GaussSeidel(Algorithm):
             if k:
                 if needs_previous:
                     copyto(previous, values)
-                # phase 1 (as ``evaluate``, inlined)
+                # phase 1 (as ``evaluate``, inlined: this loop and Jacobi's
+                # repeat the set/get/status lines on purpose, a call per FMU
+                # and step would cost more than the master's whole share)
                 for (c, set_real, ivr, n_in_c, ibuf, gather, get_real, ovr, n_out_c, optr,
                      _, n_in, _, slot) in phase1:
                     if n_in:
