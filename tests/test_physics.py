@@ -40,7 +40,6 @@ def test_accelerations_satisfy_euler_lagrange(p):
     rng = random.Random(1)
     for _ in range(50):
         a, da = rng.uniform(-1.2, 1.2), rng.uniform(-3, 3)
-        dx, dz = rng.uniform(-2, 2), rng.uniform(-2, 2)
         fx, fz = rng.uniform(-8, 8), rng.uniform(0, 25)
         ddx, ddz, dda = plant.accelerations_from_forces(p, a, da, fx, fz)
         s, c = math.sin(a), math.cos(a)

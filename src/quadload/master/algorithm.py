@@ -93,7 +93,8 @@ class Wiring:
               connections: Sequence[Connection], use_delays: bool,
               start_values: Optional[Dict[str, Dict[str, object]]] = None) -> "Wiring":
         """``start_values``: per component, the values set before initialisation
-        (a delayed input receives its start value until a previous step exists)."""
+        (an unconnected input keeps its value; a delayed input receives its
+        start value until a previous step exists)."""
         start_values = start_values or {}
         names: List[str] = []
         out_ranges: Dict[str, Tuple[int, int, Tuple[str, ...]]] = {}
@@ -113,6 +114,10 @@ class Wiring:
                     free_inputs[key] = len(names)
                     names.append(key)
         values = np.zeros(len(names))
+        for key, i in free_inputs.items():       # what they hold until a manipulator acts
+            comp, var = key.rsplit(".", 1)
+            start = instances[comp].variables[var].start
+            values[i] = float(start_values.get(comp, {}).get(var, start if start is not None else 0.0))
         base = values.ctypes.data
         slots: Dict[str, Slot] = {}
         for comp in order:

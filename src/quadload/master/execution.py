@@ -397,16 +397,14 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
     observing = False
     with _Interrupts() as ctrl_c:
         try:
-            unzipped: Dict[Path, Path] = {}
-            for i, (name, comp) in enumerate(system.components.items()):
+            for name, comp in system.components.items():
                 source = Path(comp.source)
-                if source not in unzipped:
-                    try:
-                        unzipped[source] = unpacked(source)
-                    except SSPError as exc:     # name the component, not a temporary path
-                        raise SSPError(f"{source.name}: {exc.reason}",
-                                       comp.location or exc.where) from None
-                instances[name] = _instantiate(name, comp, mds[name], unzipped[source], on_log)
+                try:
+                    folder = unpacked(source)       # once per process and FMU content
+                except SSPError as exc:     # name the component, not a temporary path
+                    raise SSPError(f"{source.name}: {exc.reason}",
+                                   comp.location or exc.where) from None
+                instances[name] = _instantiate(name, comp, mds[name], folder, on_log)
             order = list(schedule.step_order)
             wiring = Wiring.build(instances, order, connections, use_delays=algorithm_name != JACOBI,
                                   start_values={c: dict(pairs) for c, pairs in start_values.items()})
@@ -414,11 +412,6 @@ def run_system(system: SystemStructure, options: Optional[RunOptions] = None) ->
                 inst = instances[name]
                 inst.setup_experiment(start, stop)
                 inst.set_values(start_values[name])
-            set_now = {f"{c}.{v}": val for c, pairs in start_values.items() for v, val in pairs}
-            for key, idx in wiring.free_inputs.items():
-                comp, var = key.rsplit(".", 1)
-                default = instances[comp].variables[var].start
-                wiring.values[idx] = float(set_now.get(key, default if default is not None else 0.0))
             for name in order:
                 instances[name].enter_initialization_mode()
             algorithm = make_algorithm(algorithm_name, wiring, schedule, connections)
