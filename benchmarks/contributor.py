@@ -2,9 +2,10 @@
 ``python benchmarks/contributor.py`` (or ``benchmarks/run.py
 --contributor-only``), each figure beside its target:
 
-* ``quadload paper`` on an empty cache (a new machine's first run: FMUs
-  unpacked, compiled helpers and every monolithic reference computed; the
-  FMUs themselves already built), warm (the cache that run left), and after
+* ``quadload paper`` on a fresh clone with an empty cache (a new machine's
+  first run, README command 1: the FMUs and archives the paper needs built,
+  unpacked, the compiled helpers and every monolithic reference computed,
+  matplotlib's font cache made), warm (the cache that run left), and after
   adding a controller (a copy of the tree with one more controller in the
   four files of README "Add a controller", built by ``quadload build``, the
   warm cache copied) — and that the three give the same results.json (but the
@@ -78,11 +79,13 @@ def _run(argv: List[str], env: Dict[str, str], cwd: Path = ROOT) -> Dict[str, fl
     return {"wall": wall, "cpu": _children_cpu() - cpu, "load": load}
 
 
-def _copy_tree(target: Path) -> Path:
-    """The package, scenario sources, built FMUs and archives: a project."""
+def _copy_tree(target: Path, built: bool = True) -> Path:
+    """The package, scenario sources and (``built``) the built FMUs and
+    archives: a project. Without them it is what a clone holds."""
     shutil.copytree(ROOT / "src", target / "src", ignore=shutil.ignore_patterns("__pycache__"))
-    shutil.copytree(ROOT / "ssp", target / "ssp")
-    shutil.copytree(ROOT / "fmus", target / "fmus")
+    products = () if built else ("*.fmu", "*.ssp")
+    shutil.copytree(ROOT / "ssp", target / "ssp", ignore=shutil.ignore_patterns(*products))
+    shutil.copytree(ROOT / "fmus", target / "fmus", ignore=shutil.ignore_patterns(*products))
     return target
 
 
@@ -115,12 +118,14 @@ def _same_but_added(base: Dict[str, bytes], added: Dict[str, bytes]) -> bool:
 
 def paper(work: Path) -> Dict[str, object]:
     """The three paper rows (see the module docstring)."""
-    project = _copy_tree(work / "project")
+    project = _copy_tree(work / "project", built=False)
     cache = work / "cache"
-    env = _env_of(project, cache)
+    env = dict(_env_of(project, cache), MPLCONFIGDIR=str(work / "matplotlib"))
     command = [sys.executable, "-m", "quadload.cli", "paper", "--no-progress", "--out"]
     rows = {"paper_cold": _run(command + [str(work / "cold")], env)}
     rows["paper_warm"] = _run(command + [str(work / "warm")], env)
+    # the rest of the tree built, as a contributor's checkout is before an edit
+    _run([sys.executable, "-m", "quadload.cli", "build"], env)
     added = project / "src" / "quadload"
     (added / "components" / "models" / "lqr_bench.py").write_text(ADDED_DECLARATION)
     catalog = added / "scenarios" / "catalog.py"

@@ -24,6 +24,7 @@ import hashlib
 import re
 import sys
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Dict, List, Optional, Sequence
@@ -195,11 +196,15 @@ def fmu_entries(p: Plan, token: str) -> Dict[str, bytes]:
         work = Path(tmp)
         for name, data in {**p.sources, GENERATED_HEADER: generated}.items():
             (work / name).write_bytes(data)
-        for target in p.targets:
-            binary = p.model.identifier + target.suffix
+        # the targets' compilers run side by side (one gcc per core): a first
+        # build of a new machine waits for each C FMU about half as long
+        with ThreadPoolExecutor(max_workers=max(1, len(p.targets))) as pool:
+            binaries = list(pool.map(
+                lambda t: toolchain.compile_binary(t, work, p.model.sources,
+                                                   p.model.identifier + t.suffix), p.targets))
+        for target, data in zip(p.targets, binaries):
             folder = target.fmi2_dir if p.edition is FMI2 else target.fmi3_dir
-            entries[f"binaries/{folder}/{binary}"] = toolchain.compile_binary(
-                target, work, p.model.sources, binary)
+            entries[f"binaries/{folder}/{p.model.identifier}{target.suffix}"] = data
     return entries
 
 
