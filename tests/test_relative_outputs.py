@@ -33,7 +33,7 @@ def announced(capsys, argv) -> list:
     "wrote" lines name, each checked to exist."""
     assert main(argv) == 0
     out, err = capsys.readouterr()
-    assert out == "" or argv[0] == "run", out
+    assert out == "" or argv[0] in ("run", "check"), out
     files = [Path(line.split(" ")[1]) for line in err.splitlines() if line.startswith("wrote ")]
     assert files and all(f.is_absolute() and f.is_file() for f in files), err
     return files
@@ -115,3 +115,18 @@ def test_build_from_another_directory_builds_into_the_project(capsys, fmu_paths,
     named = [Path(line.rsplit(": ", 1)[1]) for line in err.splitlines() if ": /" in line]
     assert named and all(p.exists() for p in named), err
     assert list(elsewhere.iterdir()) == []
+
+
+def test_vectors_and_check_write_where_they_were_asked(capsys, fmu_paths, elsewhere):
+    """``quadload vectors -o DIR`` and ``quadload check --json FILE``: the
+    announced folder holds the Cross-Check files, the report is the run's."""
+    assert main(["vectors", "HorizontalPD", "-o", "vec"]) == 0
+    err = capsys.readouterr().err
+    assert err.strip() == f"wrote {elsewhere / 'vec' / 'HorizontalPD'}"
+    folder = elsewhere / "vec" / "HorizontalPD"
+    assert sorted(p.name for p in folder.iterdir()) == [
+        "HorizontalPD_in.csv", "HorizontalPD_ref.csv", "HorizontalPD_ref.opt", "ReadMe.md"]
+    report, = announced(capsys, ["check", str(fmu_paths["HorizontalPD"]), "--vectors",
+                                 "vec/HorizontalPD", "--json", "reports/pd.json"])
+    assert report == elsewhere / "reports" / "pd.json"
+    assert json.loads(report.read_text())["result"] == "pass"

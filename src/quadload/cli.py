@@ -468,7 +468,7 @@ def cmd_check(args) -> int:
         mapping = parse_mapping(args.map)
     except ValueError as exc:
         raise ParameterError(str(exc), "--map") from None
-    out = check_writable(Path(args.json)) if args.json else None
+    out = check_writable(_output_path(args.json)) if args.json else None
     if out is not None:
         refuse_inputs = [(Path(args.candidate), "the candidate FMU")]
         from .atomic import refuse_aliases, result_output
@@ -492,8 +492,9 @@ def cmd_vectors(args) -> int:
             registry.get(model)
         except KeyError as exc:
             raise ParameterError(str(exc.args[0]), model) from None
+    out = _output_path(args.out)
     for model in models:
-        _wrote(write_vectors(registry.get(model).name, Path(args.out)))
+        _wrote(write_vectors(registry.get(model).name, out))
     return 0
 
 
