@@ -20,6 +20,7 @@ from functools import lru_cache
 from pathlib import Path
 from typing import Dict, FrozenSet, Iterable, List, Mapping, Optional
 
+from .graphs import strongly_connected
 from .paths import PACKAGE_DIR
 
 ROOT = "quadload"
@@ -104,34 +105,8 @@ def closure(roots: Iterable[str], leave_out: Iterable[str] = ()) -> FrozenSet[st
 
 def cycles(edges: Optional[Mapping[str, Iterable[str]]] = None) -> List[List[str]]:
     """The import circles of ``edges`` (default: the package's ``graph``):
-    each strongly connected set of two or more modules (Tarjan's algorithm),
-    sorted."""
+    each strongly connected set of two or more modules, sorted."""
     edges = graph() if edges is None else edges
-    index: Dict[str, int] = {}
-    low: Dict[str, int] = {}
-    stack: List[str] = []
-    found: List[List[str]] = []
-
-    def visit(v: str) -> None:
-        index[v] = low[v] = len(index)
-        stack.append(v)
-        for w in sorted(edges[v]):
-            if w not in index:
-                visit(w)
-                low[v] = min(low[v], low[w])
-            elif w in stack:
-                low[v] = min(low[v], index[w])
-        if low[v] == index[v]:
-            members = []
-            while True:
-                w = stack.pop()
-                members.append(w)
-                if w == v:
-                    break
-            if len(members) > 1:
-                found.append(sorted(members))
-
-    for v in sorted(edges):
-        if v not in index:
-            visit(v)
-    return sorted(found)
+    nodes = sorted(edges)
+    found = strongly_connected(nodes, [(a, b) for a in nodes for b in sorted(edges[a])])
+    return sorted(members for members in found if len(members) > 1)
